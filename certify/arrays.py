@@ -1,0 +1,103 @@
+"""Array namespaces: one dynamics function, several array libraries.
+
+Each environment writes its known dynamics once, as ``step(state, action, xp)``
+over a namespace ``xp`` from this module. The numpy namespace serves the
+simulator and batched rollouts (states of shape ``(..., d)``), the casadi one the
+trajectory optimizer (symbolic column vectors), the torch one bound propagation
+and gradient-based falsification. Only the handful of operations the dynamics
+functions need are provided; add one here (for all three) rather than branching
+on the library inside an environment.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+
+@dataclass(frozen=True)
+class ArrayNamespace:
+    """The operations a dynamics function may use, for one array library."""
+
+    name: str
+    sin: Callable[[Any], Any]
+    cos: Callable[[Any], Any]
+    tan: Callable[[Any], Any]
+    arctan: Callable[[Any], Any]
+    sqrt: Callable[[Any], Any]
+    abs: Callable[[Any], Any]
+    clip: Callable[[Any, float, float], Any]
+    unstack: Callable[[Any], list]
+    """Split the last axis (numpy, torch) or the rows of a column vector (casadi)."""
+    stack: Callable[[Sequence[Any]], Any]
+    """Inverse of ``unstack``."""
+
+
+def _numpy() -> ArrayNamespace:
+    import numpy as np
+
+    return ArrayNamespace(
+        name="numpy",
+        sin=np.sin,
+        cos=np.cos,
+        tan=np.tan,
+        arctan=np.arctan,
+        sqrt=np.sqrt,
+        abs=np.abs,
+        clip=np.clip,
+        unstack=lambda a: [a[..., k] for k in range(np.shape(a)[-1])],
+        stack=lambda parts: np.stack(parts, axis=-1),
+    )
+
+
+def _casadi() -> ArrayNamespace:
+    import casadi as ca
+
+    return ArrayNamespace(
+        name="casadi",
+        sin=ca.sin,
+        cos=ca.cos,
+        tan=ca.tan,
+        arctan=ca.atan,
+        sqrt=ca.sqrt,
+        abs=ca.fabs,
+        clip=lambda a, lo, hi: ca.fmin(ca.fmax(a, lo), hi),
+        unstack=lambda a: [a[k] for k in range(a.shape[0])],
+        stack=lambda parts: ca.vertcat(*parts),
+    )
+
+
+def _torch() -> ArrayNamespace:
+    import torch
+
+    return ArrayNamespace(
+        name="torch",
+        sin=torch.sin,
+        cos=torch.cos,
+        tan=torch.tan,
+        arctan=torch.atan,
+        sqrt=torch.sqrt,
+        abs=torch.abs,
+        clip=torch.clamp,
+        unstack=lambda a: list(torch.unbind(a, dim=-1)),
+        stack=lambda parts: torch.stack(list(parts), dim=-1),
+    )
+
+
+_FACTORIES: dict[str, Callable[[], ArrayNamespace]] = {
+    "numpy": _numpy,
+    "casadi": _casadi,
+    "torch": _torch,
+}
+
+
+def namespace(name: str) -> ArrayNamespace:
+    """The namespace for ``name`` ("numpy", "casadi" or "torch"), imported lazily."""
+    try:
+        factory = _FACTORIES[name]
+    except KeyError:
+        raise ValueError(f"unknown array namespace {name!r}; choose one of {sorted(_FACTORIES)}") from None
+    return factory()
+
+
+NUMPY = _numpy()

@@ -1,0 +1,99 @@
+"""What every command shares: the rich consoles, one-line errors, atomic file writes, provenance."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import sys
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
+from rich.console import Console
+
+from certify.errors import CertifyError
+
+console = Console()
+err_console = Console(stderr=True)
+
+
+class UsageError(CertifyError):
+    """Bad command-line input (exit status 2)."""
+
+
+def fail(message: str) -> None:
+    """Stop the command with one line on stderr and exit status 2."""
+    raise UsageError(message)
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; rename it onto ``path`` only if the block succeeds."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def write_json(path: str | os.PathLike, obj) -> Path:
+    """Write JSON atomically (sorted keys, indented)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_default) + "\n")
+    return Path(path)
+
+
+def _default(o):
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"{type(o).__name__} is not JSON-serializable")
+
+
+def sha256_file(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def versions() -> dict:
+    """Versions of Python and the libraries whose behaviour a result depends on (those importable)."""
+    from importlib import metadata
+
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for dist in ("certify", "numpy", "torch", "gymnasium", "mujoco", "casadi", "ompl", "cvxpy",
+                 "stable-baselines3", "sb3-contrib"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def provenance(seeds: dict | None = None, inputs: dict | None = None) -> dict:
+    """What a report records about how it was made: command line, versions, seeds, input hashes."""
+    return {
+        "command": sys.argv[:],
+        "versions": versions(),
+        "seeds": seeds or {},
+        "inputs": {k: {"path": str(p), "sha256": sha256_file(p)} for k, p in (inputs or {}).items()},
+    }
+
+
+def show_progress() -> bool:
+    """Progress bars only on a terminal."""
+    return console.is_terminal

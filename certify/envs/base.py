@@ -1,0 +1,60 @@
+"""What every environment model provides to the simulator, rollouts, planners and verifiers.
+
+An ``EnvModel`` holds an environment's known dynamics and constraints, written
+once. Analytic environments (Car-Parking) step with ``step`` itself; MuJoCo
+environments keep MuJoCo as the simulator and give planners a kinematic model
+through the same interface.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+
+from certify.arrays import NUMPY, ArrayNamespace
+from certify.tasks import TaskFamily
+
+
+class EnvModel(ABC):
+    """Known dynamics, constraints and task family of one environment.
+
+    Attributes:
+        name: the short name the CLI uses (``--env parking``).
+        env_id: the gymnasium id registered on ``import certify``.
+        state_dim, action_dim: sizes of the state (what trajectories record) and the action.
+        dt: seconds per step.
+        action_low, action_high: the action box; ``step`` clips actions into it.
+    """
+
+    name: str
+    env_id: str
+    state_dim: int
+    action_dim: int
+    dt: float
+    action_low: np.ndarray
+    action_high: np.ndarray
+
+    @abstractmethod
+    def step(self, state: Any, action: Any, xp: ArrayNamespace = NUMPY) -> Any:
+        """The successor state f(s, a), over the array namespace ``xp`` (batched on leading axes for numpy/torch)."""
+
+    @abstractmethod
+    def violates(self, states: np.ndarray) -> np.ndarray:
+        """Whether each state breaks the task constraints (collision, leaving the workspace): bool (...,)."""
+
+    @abstractmethod
+    def observe(self, states: np.ndarray) -> np.ndarray:
+        """The agent's observation of each state, float32 (..., obs_dim)."""
+
+    @abstractmethod
+    def family(self) -> TaskFamily:
+        """The environment's inductive task family."""
+
+    def describe(self) -> dict:
+        """The constants that define the model and family, for file metadata."""
+        return {"env": self.name, "env_id": self.env_id}
+
+    def clip_action(self, actions: np.ndarray) -> np.ndarray:
+        return np.clip(actions, self.action_low, self.action_high)
