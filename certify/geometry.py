@@ -51,14 +51,30 @@ def _edge_normals(corners: np.ndarray) -> np.ndarray:
     return np.stack([-edges[..., 1], edges[..., 0]], axis=-1)
 
 
+def _interval(axes: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Min and max of the corners' projections on each axis: (..., n_axes) each.
+
+    Written as elementwise maxima over the four corners rather than a reduction over
+    a length-4 axis: numpy's reductions over tiny trailing axes are several times
+    slower, and this runs on every rollout step.
+    """
+    ax, ay = axes[..., 0], axes[..., 1]
+    p = [ax * corners[..., j, 0][..., None] + ay * corners[..., j, 1][..., None] for j in range(4)]
+    lo = np.minimum(np.minimum(p[0], p[1]), np.minimum(p[2], p[3]))
+    hi = np.maximum(np.maximum(p[0], p[1]), np.maximum(p[2], p[3]))
+    return lo, hi
+
+
 def rectangles_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Whether rectangles with corners ``a`` and ``b`` (..., 4, 2) overlap or touch.
 
     Leading axes broadcast. Returns a bool array of the broadcast leading shape.
     """
-    a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    shape = np.broadcast_shapes(a.shape, b.shape)
+    a, b = np.broadcast_to(a, shape), np.broadcast_to(b, shape)
     axes = np.concatenate([_edge_normals(a), _edge_normals(b)], axis=-2)  # (..., 4, 2)
-    pa = np.einsum("...kd,...jd->...kj", axes, a)  # (..., 4 axes, 4 corners)
-    pb = np.einsum("...kd,...jd->...kj", axes, b)
-    separated = (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
+    lo_a, hi_a = _interval(axes, a)
+    lo_b, hi_b = _interval(axes, b)
+    separated = (hi_a < lo_b) | (hi_b < lo_a)
     return ~separated.any(-1)

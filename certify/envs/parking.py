@@ -116,6 +116,7 @@ class ParkingModel(EnvModel):
         self.dt = self.params.dt
         self.action_low = -np.ones(2)
         self.action_high = np.ones(2)
+        self._obstacle_corners = np.stack([ob.corners() for ob in self.obstacles()])  # (k, 4, 2), fixed
 
     # --- dynamics: written once, for numpy, casadi and torch -------------------------
     def step(self, state, action, xp: ArrayNamespace = NUMPY):
@@ -146,9 +147,7 @@ class ParkingModel(EnvModel):
 
     def violates(self, states: np.ndarray) -> np.ndarray:
         corners = self.car_corners(states)
-        hit = np.zeros(corners.shape[:-2], dtype=bool)
-        for ob in self.obstacles():
-            hit |= rectangles_overlap(corners, ob.corners())
+        hit = rectangles_overlap(corners[..., None, :, :], self._obstacle_corners).any(-1)
         y = corners[..., 1]
         off_road = (y.min(-1) <= self.params.curb_y) | (y.max(-1) >= self.params.road_edge_y)
         return hit | off_road
