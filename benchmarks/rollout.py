@@ -25,7 +25,7 @@ from certify.tasks import start_states
 def gym_loop(model, policy, task_of, starts):
     env = gym.make("certify/Parking-v0").unwrapped
     steps = 0
-    for i, s in zip(task_of, starts):
+    for i, s in zip(task_of, starts, strict=True):
         obs, _ = env.reset(options={"state": s, "task_index": int(i)})
         done = False
         while not done:

@@ -14,8 +14,9 @@ generalize to unseen indices (see RESEARCH.md in the design notes).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Callable, Protocol, Sequence, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -74,7 +75,7 @@ class BoxRegion:
             excess = excess / np.asarray(self.scale)
         return np.sqrt(np.sum(excess**2, axis=-1))
 
-    def shifted(self, offset: Sequence[float]) -> "BoxRegion":
+    def shifted(self, offset: Sequence[float]) -> BoxRegion:
         """The region G + offset."""
         return replace(self, center=tuple(np.add(self.center, offset).tolist()))
 
@@ -90,7 +91,7 @@ class UniformBox:
         c, h = np.asarray(self.center, float), np.asarray(self.half_width, float)
         return c + h * rng.uniform(-1.0, 1.0, size=(n, c.size))
 
-    def shifted(self, offset: Sequence[float]) -> "UniformBox":
+    def shifted(self, offset: Sequence[float]) -> UniformBox:
         """The distribution of s + offset for s ~ self."""
         return replace(self, center=tuple(np.add(self.center, offset).tolist()))
 

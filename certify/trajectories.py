@@ -18,9 +18,9 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator, Sequence
 
 import numpy as np
 
@@ -70,7 +70,7 @@ class TrajectorySet:
     # --- construction -----------------------------------------------------
     @classmethod
     def from_trajectories(cls, trajectories: Sequence[Trajectory], meta: dict | None = None,
-                          state_dim: int | None = None, action_dim: int | None = None) -> "TrajectorySet":
+                          state_dim: int | None = None, action_dim: int | None = None) -> TrajectorySet:
         """Stack a list of trajectories (dimensions needed only when the list is empty)."""
         if not trajectories:
             if state_dim is None or action_dim is None:
@@ -92,7 +92,7 @@ class TrajectorySet:
         )
 
     @classmethod
-    def concatenate(cls, sets: Sequence["TrajectorySet"], meta: dict | None = None) -> "TrajectorySet":
+    def concatenate(cls, sets: Sequence[TrajectorySet], meta: dict | None = None) -> TrajectorySet:
         """Join several sets (meta of the first unless given)."""
         if not sets:
             raise TrajectoryFileError("nothing to concatenate")
@@ -145,7 +145,7 @@ class TrajectorySet:
         for k in range(len(self)):
             yield self[k]
 
-    def select(self, mask_or_indices) -> "TrajectorySet":
+    def select(self, mask_or_indices) -> TrajectorySet:
         """The subset of trajectories chosen by a bool mask or index list (order kept)."""
         idx = np.arange(len(self))[np.asarray(mask_or_indices)] if np.asarray(mask_or_indices).dtype == bool \
             else np.asarray(mask_or_indices, dtype=np.int64)
@@ -180,7 +180,7 @@ class TrajectorySet:
         return path
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "TrajectorySet":
+    def load(cls, path: str | os.PathLike) -> TrajectorySet:
         """Read and validate a ``.npz`` trajectory set; bad files raise TrajectoryFileError naming the problem."""
         path = Path(path)
         if not path.is_file():

@@ -1,4 +1,3 @@
-import numpy as np
 
 from certify.cli import main
 from certify.trajectories import TrajectorySet

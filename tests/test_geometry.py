@@ -1,12 +1,12 @@
 import numpy as np
-import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from certify.geometry import Rectangle, rectangle_corners, rectangles_overlap
 
 
-def corners(x, y, th, l=2.0, w=1.0):
-    return Rectangle(x, y, th, l, w).corners()
+def corners(x, y, th, length=2.0, w=1.0):
+    return Rectangle(x, y, th, length, w).corners()
 
 
 def test_corners_of_axis_aligned_rectangle():

@@ -4,7 +4,6 @@ import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
 
-import certify
 from certify.arrays import namespace
 
 
@@ -61,7 +60,7 @@ def test_terminates_on_collision_and_success():
 def test_truncates_at_horizon():
     env = gym.make("certify/Parking-v0", horizon_base=5).unwrapped
     env.reset(options={"state": np.array([-20.0, 3.0, 0.0, 0.0])})
-    for t in range(5):
+    for _ in range(5):
         _, _, term, trunc, _ = env.step(np.zeros(2))
     assert trunc and not term
 
@@ -77,7 +76,7 @@ def test_dynamics_agree_across_namespaces(parking):
     np.testing.assert_allclose(got_t, want, rtol=0, atol=1e-12)
     xs, us = ca.MX.sym("s", 4), ca.MX.sym("u", 2)
     f = ca.Function("f", [xs, us], [parking.step(xs, us, namespace("casadi"))])
-    got_c = np.stack([np.asarray(f(si, ai)).ravel() for si, ai in zip(s, a)])
+    got_c = np.stack([np.asarray(f(si, ai)).ravel() for si, ai in zip(s, a, strict=True)])
     np.testing.assert_allclose(got_c, want, rtol=0, atol=1e-12)
 
 

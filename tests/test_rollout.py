@@ -20,15 +20,22 @@ def env_rollout(start, task_index, policy):
             return np.array(states), np.array(actions), info["is_success"]
 
 
+class _ReplayActions:
+    def __init__(self, actions):
+        self._it = iter(actions)
+
+    def __call__(self, obs):
+        return next(self._it)[None]
+
+
 @pytest.mark.parametrize("policy_name", ["path-follower", "random"])
 def test_batched_rollout_equals_stepping_the_env(parking, policy_name):
     tasks = [0, 3, 9]
     ts = rollout(parking, scripted_policy(policy_name, parking, seed=3), tasks, episodes=3, seed=11)
     # the random policy is stateful: replay its recorded actions through the env instead
-    for k, traj in enumerate(ts):
+    for traj in ts:
         if policy_name == "random":
-            acts = iter(traj.actions)
-            pol = lambda obs: next(acts)[None]  # noqa: E731
+            pol = _ReplayActions(traj.actions)
         else:
             pol = ParkingPathFollower(parking)
         s, a, success = env_rollout(traj.states[0], traj.task_index, pol)

@@ -9,7 +9,8 @@ def draw_parking(model, states: np.ndarray, task=None, size: tuple[int, int] = (
     """An RGB image (H, W, 3) uint8 of the road, parked cars, goal and the car at ``states`` (a path of states)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.patches import Polygon, Rectangle as MplRect
+    from matplotlib.patches import Polygon
+    from matplotlib.patches import Rectangle as MplRect
 
     p = model.params
     states = np.atleast_2d(np.asarray(states, float))

@@ -95,7 +95,7 @@ class ParkingParams:
     n_tasks: int = 20
 
     @classmethod
-    def from_kwargs(cls, **kwargs) -> "ParkingParams":
+    def from_kwargs(cls, **kwargs) -> ParkingParams:
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(kwargs) - names)
         if unknown:
@@ -251,7 +251,8 @@ class ParkingEnv(gym.Env):
         if options.get("state") is not None:
             s = np.asarray(options["state"], dtype=np.float64).reshape(-1)
             if s.shape != (4,) or not np.isfinite(s).all():
-                raise ValueError(f"options['state'] must be 4 finite numbers (x, y, theta, v), got {options['state']!r}")
+                raise ValueError(
+                    f"options['state'] must be 4 finite numbers (x, y, theta, v), got {options['state']!r}")
             self.state = s.copy()
         else:
             self.state = self.task.init.sample(1, self.np_random)[0]
