@@ -16,6 +16,7 @@ from certify.errors import UnknownNameError
 # short name -> (module, factory, gymnasium id, gymnasium entry point)
 _ENVS: dict[str, tuple[str, str, str, str]] = {
     "parking": ("certify.envs.parking", "make_model", "certify/Parking-v0", "certify.envs.parking:ParkingEnv"),
+    "reacher": ("certify.envs.reacher", "make_model", "certify/Reacher-v0", "certify.envs.reacher:ReacherEnv"),
 }
 
 

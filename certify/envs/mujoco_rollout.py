@@ -1,0 +1,139 @@
+"""Rollouts through simulator environments (MuJoCo), with the contract of ``certify.rollout.rollout``.
+
+``env_rollout`` steps a pool of environment instances in lock-step: one policy
+call per time step for all running episodes (observations batched: an array
+(n, obs_dim), or a dict of such arrays for goal-conditioned envs such as Fetch),
+then one ``env.step`` per episode. There is no vector-env autoreset: an episode
+ends when its env reports ``terminated`` or ``truncated`` and its env is reset
+explicitly, by this function, for the next (task, episode) pair. So no reset step
+is ever recorded as a transition.
+
+Recorded states are ``env.unwrapped.state`` (what the certificate sees), one per
+reset and per step; actions are the clipped actions the env applied; ``solved``
+is the env's ``info["is_success"]`` at the episode's end (or a start inside the
+goal); ``goal_mask`` is the task's goal region on every recorded state.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from certify.envs.base import EnvModel
+from certify.rollout import PolicyOutputError
+from certify.tasks import TaskFamily, start_states
+from certify.trajectories import Trajectory, TrajectorySet
+
+EnvFactory = Callable[[], gym.Env]
+
+
+def _batch_obs(obs: list) -> Any:
+    if isinstance(obs[0], dict):
+        return {k: np.stack([o[k] for o in obs]) for k in obs[0]}
+    return np.stack(obs)
+
+
+def env_rollout(
+    model: EnvModel,
+    policy: Callable[..., np.ndarray],
+    task_indices: Sequence[int],
+    episodes: int = 1,
+    seed: int = 0,
+    starts: np.ndarray | None = None,
+    family: TaskFamily | None = None,
+    meta: dict | None = None,
+    make_env: EnvFactory | None = None,
+    n_envs: int = 16,
+    env_kwargs: dict | None = None,
+) -> TrajectorySet:
+    """Roll ``policy`` on every (task, episode) pair through simulator instances of ``model.env_id``.
+
+    Args:
+        model: the environment model (its ``env_id``, ``state_dim``, ``action_dim``, family).
+        policy: batch policy over the env's observations (array or dict of arrays); a policy
+            whose ``observes_time`` is true is called ``policy(obs, steps)``.
+        task_indices, episodes, seed, starts, family, meta: as for ``certify.rollout.rollout``; the
+            starts (given, or seeded by ``certify.tasks.start_states``) go to ``reset`` as ``options["state"]``.
+        make_env: builds one environment (default ``gymnasium.make(model.env_id, **env_kwargs).unwrapped``).
+        n_envs: how many environment instances run in lock-step.
+        env_kwargs: keyword arguments of the default ``make_env`` (family parameters).
+    """
+    family = family or model.family()
+    task_indices = [int(i) for i in task_indices]
+    tasks = {i: family.task(i) for i in set(task_indices)}
+    task_of = np.repeat(np.asarray(task_indices, dtype=np.int64), episodes)
+    if starts is None:
+        starts = start_states(family, task_indices, episodes, seed)
+    starts = np.asarray(starts, dtype=np.float64)
+    n = len(task_of)
+    if starts.shape != (n, model.state_dim):
+        raise ValueError(f"starts: expected shape {(n, model.state_dim)}, got {starts.shape}")
+    if make_env is None:
+        kwargs = dict(env_kwargs or {})
+        make_env = lambda: gym.make(model.env_id, **kwargs).unwrapped  # noqa: E731
+    pool = [make_env() for _ in range(max(1, min(int(n_envs), n)))]
+    trajectories: list[Trajectory | None] = [None] * n
+    try:
+        for lo in range(0, n, len(pool)):
+            chunk = list(range(lo, min(lo + len(pool), n)))
+            for k, traj in zip(chunk, _run_chunk(pool, policy, model, tasks, task_of[chunk], starts[chunk],
+                                                 seed, lo)):
+                trajectories[k] = traj
+    finally:
+        for env in pool:
+            env.close()
+    info = {"producer": "certify.envs.mujoco_rollout", "seed": int(seed), "episodes": int(episodes),
+            "tasks": task_indices, **model.describe()}
+    info.update(meta or {})
+    return TrajectorySet.from_trajectories(trajectories, info, model.state_dim, model.action_dim)
+
+
+def _run_chunk(pool, policy, model: EnvModel, tasks: dict, task_of: np.ndarray, starts: np.ndarray,
+               seed: int, offset: int) -> list[Trajectory]:
+    """Run one episode per env of the pool (as many as ``task_of`` holds) to its end."""
+    m = len(task_of)
+    envs = pool[:m]
+    obs, states, actions = [], [[] for _ in range(m)], [[] for _ in range(m)]
+    solved = np.zeros(m, dtype=bool)
+    active = np.ones(m, dtype=bool)
+    for j, env in enumerate(envs):
+        o, _ = env.reset(seed=int(seed) * 100003 + offset + j,
+                         options={"task_index": int(task_of[j]), "state": starts[j]})
+        obs.append(o)
+        s = np.array(env.state, dtype=np.float64)
+        states[j].append(s)
+        task = tasks[int(task_of[j])]
+        if bool(task.goal.contains(s)) or task.horizon <= 0:
+            solved[j] = bool(task.goal.contains(s))
+            active[j] = False
+    t = 0
+    while active.any():
+        idx = np.flatnonzero(active)
+        batch = _batch_obs([obs[j] for j in idx])
+        a = policy(batch, np.full(idx.size, t)) if getattr(policy, "observes_time", False) else policy(batch)
+        a = np.asarray(a, dtype=np.float64)
+        if a.shape != (idx.size, model.action_dim):
+            raise PolicyOutputError(f"policy returned actions of shape {a.shape} for {idx.size} observations; "
+                                    f"expected {(idx.size, model.action_dim)}")
+        if not np.isfinite(a).all():
+            raise PolicyOutputError(f"policy returned non-finite actions at step {t}")
+        a = model.clip_action(a)
+        for row, j in enumerate(idx):
+            o, _, terminated, truncated, info = envs[j].step(a[row])
+            obs[j] = o
+            actions[j].append(a[row])
+            states[j].append(np.array(envs[j].state, dtype=np.float64))
+            if terminated or truncated:
+                solved[j] = bool(info.get("is_success", False))
+                active[j] = False
+        t += 1
+    out = []
+    for j in range(m):
+        s = np.asarray(states[j])
+        acts = np.asarray(actions[j], dtype=np.float64).reshape(-1, model.action_dim)
+        goal = np.asarray(tasks[int(task_of[j])].goal.contains(s), dtype=bool)
+        out.append(Trajectory(states=s, actions=acts, task_index=int(task_of[j]), solved=bool(solved[j]),
+                              goal_mask=goal))
+    return out

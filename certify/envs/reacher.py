@@ -1,0 +1,535 @@
+"""Reacher tower destacking (the paper's Figure 1): a planar two-link arm moves boxes between two stacks.
+
+The arm stands on a pedestal between a *source* stack (left) and a *target*
+stack (right) of equal boxes and moves them one at a time: task i carries the
+i-th box from the top of the source stack to the top of the target stack. Only
+the reach matters: the box is attached to the end effector while carried (drawn
+under it, never in contact); the constraints are the arm's links against the
+stacks and the floor.
+
+Frame: x to the right, y up (MuJoCo's x-z plane), floor at y = 0, shoulder at
+(0, base_height).
+
+State s = (x, y, q1, q2, n): the end effector (fingertip) position [m], the joint
+angles [rad] (q1 of link 1 from the +x axis, q2 of link 2 relative to link 1, both
+counter-clockwise) and n, the number of boxes already moved (the stack
+configuration: constant during a task, n = i in task i). The paper's state is the
+end effector (x, y); the joint angles are kept because the dynamics needs them,
+and n because the obstacles (the stacks' heights) depend on it: with it the state
+says everything ``step`` and ``violates`` need.
+
+Action a in [-1, 1]^2: joint-angle increments, q <- q + max_joint_step * a
+(position-controlled joints). The dynamics is that kinematic map and forward
+kinematics; the gymnasium env ``certify/Reacher-v0`` applies the same increments
+to MuJoCo's joints and reads the fingertip and the contacts back from MuJoCo.
+
+Geometry (defaults of ``ReacherParams``, metres): links 0.35 + 0.35 (capsules of
+radius 0.012), shoulder 0.15 above the floor, boxes 0.08 wide and h = 0.04 high,
+source stack at x = -0.3 holding H = 12 boxes, target stack at x = +0.3, empty.
+
+Heights in box units, and the appendix's family. With C = i boxes already moved,
+the box to move is the top of a source stack of H - C boxes and goes onto a target
+stack of C boxes: the fingertip (holding the box by its top face) starts at height
+H - C and must reach height C + 1, i.e. y = (H - C) h and y = (C + 1) h metres. So
+each task moves the start distribution down by one box height and the goal up by
+one box height; in the state's coordinates
+
+    eta_{i+1}(s) = eta_i(s + (0, h, 0, 0, -1))     (starts at y - h, n + 1),
+    G_{i+1}      = G_i + (0, h, 0, 0, 1).
+
+Task 0 starts at (-0.3, 0.48), uniform within +-(0.01, 0.004), elbow up (the
+joint angles by inverse kinematics); its goal is |x - 0.3| <= 0.02, |y - 0.04| <= 0.012,
+joint angles free. Tasks 0..3 train, 4..9 test (H = 12 leaves two boxes in the
+source stack in task 9); horizon N_i = 50 + 2 i steps of dt = 0.05 s. A straight
+swing needs about 25 steps: the elbow must flip from up-on-the-left (q2 > 0) to
+up-on-the-right (q2 < 0) through the stretched arm, which a policy that merely
+pulls the fingertip towards the goal does not find.
+
+Task-relative coordinates: the fingertip relative to the goal centre in the frame
+of the task's nominal start-to-goal vector, scaled by its length (start near
+(-1, 0), goal at (0, 0) in every task), the joint angles minus the goal's
+elbow-up inverse kinematics, and n - i.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from certify.arrays import NUMPY, ArrayNamespace
+from certify.envs.base import EnvModel
+from certify.tasks import BoxRegion, TaskFamily, wrap_angle
+
+STATE_LABELS = ("x", "y", "q1", "q2", "n")
+
+
+@dataclass(frozen=True)
+class ReacherParams:
+    """Constants of the Reacher tower-destacking model and family (metres, radians, seconds)."""
+
+    dt: float = 0.05
+    link1: float = 0.35
+    link2: float = 0.35
+    link_radius: float = 0.012
+    base_height: float = 0.15
+    source_x: float = -0.3
+    target_x: float = 0.3
+    box_height: float = 0.04
+    """h: one box height; task i+1's start is h lower and its goal h higher than task i's."""
+    box_width: float = 0.08
+    n_boxes: int = 12
+    """H: boxes in the source stack at task 0."""
+    max_joint_step: float = 0.1
+    """Joint-angle increment per step at |a| = 1 [rad]."""
+    goal_tolerance: tuple[float, float] = (0.02, 0.012)
+    start_noise: tuple[float, float] = (0.01, 0.004)
+    horizon_base: int = 50
+    horizon_per_task: int = 2
+    n_train: int = 4
+    n_tasks: int = 10
+
+    def __post_init__(self) -> None:
+        if self.n_tasks > self.n_boxes:
+            raise ValueError(f"n_tasks={self.n_tasks} needs at least as many boxes (n_boxes={self.n_boxes})")
+        if self.base_height <= self.link_radius:
+            raise ValueError("base_height must exceed link_radius (the shoulder would touch the floor)")
+        reach = self.link1 + self.link2
+        for x, y in ((self.source_x, self.n_boxes * self.box_height),
+                     (self.target_x, self.n_tasks * self.box_height)):
+            if math.hypot(x, y - self.base_height) >= reach:
+                raise ValueError(f"stack top ({x}, {y}) is out of the arm's reach {reach}")
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> "ReacherParams":
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - names)
+        if unknown:
+            raise TypeError(f"unknown Reacher parameter(s) {unknown}; known: {sorted(names)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()})
+
+    # --- derived geometry ------------------------------------------------------------
+    def start_xy(self, i: int) -> tuple[float, float]:
+        """Nominal fingertip start of task i: on the box atop a source stack of H - i boxes."""
+        return (self.source_x, (self.n_boxes - i) * self.box_height)
+
+    def goal_xy(self, i: int) -> tuple[float, float]:
+        """Goal centre of task i: the box set onto a target stack of i boxes."""
+        return (self.target_x, (i + 1) * self.box_height)
+
+
+# --- kinematics, written over an array namespace ---------------------------------------
+def forward_kinematics(p: ReacherParams, q1, q2, xp: ArrayNamespace = NUMPY):
+    """Fingertip (x, y) of joint angles (q1, q2)."""
+    x = p.link1 * xp.cos(q1) + p.link2 * xp.cos(q1 + q2)
+    y = p.base_height + p.link1 * xp.sin(q1) + p.link2 * xp.sin(q1 + q2)
+    return x, y
+
+
+def elbow_position(p: ReacherParams, q1, xp: ArrayNamespace = NUMPY):
+    return p.link1 * xp.cos(q1), p.base_height + p.link1 * xp.sin(q1)
+
+
+def inverse_kinematics(p: ReacherParams, xy: np.ndarray, elbow: int = 1) -> np.ndarray:
+    """Joint angles (..., 2) placing the fingertip at ``xy`` (..., 2); ``elbow`` = sign of q2.
+
+    On the source side (x < 0) elbow = +1 is elbow-up, on the target side elbow = -1.
+    Raises ValueError for points out of reach.
+    """
+    xy = np.asarray(xy, float)
+    dx, dy = xy[..., 0], xy[..., 1] - p.base_height
+    c2 = (dx**2 + dy**2 - p.link1**2 - p.link2**2) / (2 * p.link1 * p.link2)
+    if np.any(np.abs(c2) > 1 + 1e-12):
+        raise ValueError("inverse kinematics: a point is out of the arm's reach")
+    q2 = np.sign(elbow) * np.arccos(np.clip(c2, -1.0, 1.0))
+    q1 = wrap_angle(np.arctan2(dy, dx) - np.arctan2(p.link2 * np.sin(q2), p.link1 + p.link2 * np.cos(q2)))
+    return np.stack([q1, q2], axis=-1)
+
+
+# --- exact planar collision of capsules with axis-aligned boxes --------------------------
+def _point_box_distance(px, py, x0, x1, y0, y1):
+    ex = np.maximum(np.maximum(x0 - px, px - x1), 0.0)
+    ey = np.maximum(np.maximum(y0 - py, py - y1), 0.0)
+    return np.hypot(ex, ey)
+
+
+def _point_segment_distance(px, py, ax, ay, bx, by):
+    dx, dy = bx - ax, by - ay
+    den = dx * dx + dy * dy
+    t = np.clip(((px - ax) * dx + (py - ay) * dy) / np.where(den > 0, den, 1.0), 0.0, 1.0)
+    return np.hypot(px - (ax + t * dx), py - (ay + t * dy))
+
+
+def _segment_crosses_box(ax, ay, bx, by, x0, x1, y0, y1):
+    """Whether segment a-b meets the closed box (slab clipping, vectorized)."""
+    lo = np.zeros(np.broadcast(ax, x0).shape)
+    hi = np.ones_like(lo)
+    for a, d, b0, b1 in ((ax, bx - ax, x0, x1), (ay, by - ay, y0, y1)):
+        a, d = np.broadcast_to(a, lo.shape), np.broadcast_to(d, lo.shape)
+        b0, b1 = np.broadcast_to(b0, lo.shape), np.broadcast_to(b1, lo.shape)
+        flat = np.abs(d) < 1e-15
+        safe = np.where(flat, 1.0, d)
+        t0, t1 = (b0 - a) / safe, (b1 - a) / safe
+        tmin, tmax = np.minimum(t0, t1), np.maximum(t0, t1)
+        inside = (a >= b0) & (a <= b1)
+        lo = np.where(flat, np.where(inside, lo, 2.0), np.maximum(lo, tmin))
+        hi = np.where(flat, np.where(inside, hi, -1.0), np.minimum(hi, tmax))
+    return lo <= hi
+
+
+def segment_box_distance(ax, ay, bx, by, x0, x1, y0, y1) -> np.ndarray:
+    """Euclidean distance between segments a-b and axis-aligned boxes [x0, x1] x [y0, y1] (0 if they meet)."""
+    d = np.minimum(_point_box_distance(ax, ay, x0, x1, y0, y1), _point_box_distance(bx, by, x0, x1, y0, y1))
+    for cx, cy in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
+        d = np.minimum(d, _point_segment_distance(cx, cy, ax, ay, bx, by))
+    return np.where(_segment_crosses_box(ax, ay, bx, by, x0, x1, y0, y1), 0.0, d)
+
+
+# --- start distribution --------------------------------------------------------------------
+@dataclass(frozen=True)
+class ArmStart:
+    """Starts of a Reacher task: fingertip uniform in ``center +- half_width``, joints by inverse kinematics.
+
+    ``n`` is the stack configuration (boxes already moved); ``elbow`` the sign of q2.
+    ``shifted`` takes an offset in state coordinates (x, y, q1, q2, n); the angle
+    entries must be 0 (the angles follow from the fingertip).
+    """
+
+    params: ReacherParams
+    center: tuple[float, float]
+    half_width: tuple[float, float]
+    n: float
+    elbow: int = 1
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        c, h = np.asarray(self.center, float), np.asarray(self.half_width, float)
+        xy = c + h * rng.uniform(-1.0, 1.0, size=(n, 2))
+        q = inverse_kinematics(self.params, xy, self.elbow)
+        return state_from_joints(self.params, q[:, 0], q[:, 1], self.n)
+
+    def shifted(self, offset: Sequence[float]) -> "ArmStart":
+        off = np.asarray(offset, float)
+        if off.shape != (5,) or np.any(off[2:4] != 0):
+            raise ValueError(f"an ArmStart shifts by (dx, dy, 0, 0, dn), got {list(off)}")
+        return replace(self, center=tuple((np.asarray(self.center) + off[:2]).tolist()), n=self.n + float(off[4]))
+
+    @property
+    def low(self) -> np.ndarray:
+        """Bounds of the fingertip part of the start states (x, y)."""
+        return np.subtract(self.center, self.half_width)
+
+    @property
+    def high(self) -> np.ndarray:
+        return np.add(self.center, self.half_width)
+
+
+def state_from_joints(p: ReacherParams, q1, q2, n) -> np.ndarray:
+    """States (x, y, q1, q2, n) with the fingertip from forward kinematics."""
+    q1, q2 = np.asarray(q1, float), np.asarray(q2, float)
+    x, y = forward_kinematics(p, q1, q2)
+    return np.stack([x, y, q1, q2, np.broadcast_to(np.asarray(n, float), q1.shape)], axis=-1)
+
+
+class ReacherModel(EnvModel):
+    """Reacher tower-destacking kinematics, constraints and task family; see the module docstring."""
+
+    name = "reacher"
+    env_id = "certify/Reacher-v0"
+    state_dim = 5
+    action_dim = 2
+
+    def __init__(self, params: ReacherParams | None = None, **kwargs: Any):
+        self.params = params if params is not None else ReacherParams.from_kwargs(**kwargs)
+        self.dt = self.params.dt
+        self.action_low = -np.ones(2)
+        self.action_high = np.ones(2)
+
+    # --- dynamics ----------------------------------------------------------------------
+    def step(self, state, action, xp: ArrayNamespace = NUMPY):
+        p = self.params
+        _, _, q1, q2, n = xp.unstack(state)
+        a1, a2 = xp.unstack(action)
+        q1n = q1 + p.max_joint_step * xp.clip(a1, -1.0, 1.0)
+        q2n = q2 + p.max_joint_step * xp.clip(a2, -1.0, 1.0)
+        x, y = forward_kinematics(p, q1n, q2n, xp)
+        return xp.stack([x, y, q1n, q2n, n])
+
+    # --- constraints ---------------------------------------------------------------------
+    def stack_boxes(self, n) -> tuple[np.ndarray, np.ndarray]:
+        """The obstacle boxes (x0, x1, y0, y1) of the source and target stacks for configuration(s) ``n``.
+
+        Returns two arrays of shape (..., 4): the source stack below the carried box
+        (H - n - 1 boxes) and the target stack (n boxes). An empty stack has y1 = y0 = 0.
+        """
+        p = self.params
+        n = np.clip(np.rint(np.asarray(n, float)), 0, p.n_boxes)
+        hw = p.box_width / 2
+        src_top = np.maximum(p.n_boxes - n - 1, 0) * p.box_height
+        tgt_top = n * p.box_height
+        zeros = np.zeros_like(n)
+        src = np.stack([zeros + p.source_x - hw, zeros + p.source_x + hw, zeros, src_top], axis=-1)
+        tgt = np.stack([zeros + p.target_x - hw, zeros + p.target_x + hw, zeros, tgt_top], axis=-1)
+        return src, tgt
+
+    def clearance(self, states: np.ndarray) -> np.ndarray:
+        """Smallest distance between a link's surface and an obstacle (floor, stacks): < 0 is a collision."""
+        p = self.params
+        s = np.asarray(states, float)
+        q1, q2 = s[..., 2], s[..., 3]
+        ex, ey = elbow_position(p, q1)
+        tx, ty = forward_kinematics(p, q1, q2)
+        bx, by = np.zeros_like(ex), np.full_like(ey, p.base_height)
+        d = np.minimum(ey, ty) - p.link_radius  # floor (the shoulder is above it)
+        for box in self.stack_boxes(s[..., 4]):
+            x0, x1, y0, y1 = (box[..., k] for k in range(4))
+            empty = y1 <= y0
+            for (ax, ay, cx, cy) in ((bx, by, ex, ey), (ex, ey, tx, ty)):
+                dist = segment_box_distance(ax, ay, cx, cy, x0, x1, y0, y1) - p.link_radius
+                d = np.minimum(d, np.where(empty, np.inf, dist))
+        return d
+
+    def violates(self, states: np.ndarray) -> np.ndarray:
+        """A link touches the floor or a stack (exact for the capsule links: clearance < 0)."""
+        return self.clearance(states) < 0.0
+
+    # --- observation and reward ------------------------------------------------------------
+    def observe(self, states: np.ndarray) -> np.ndarray:
+        s = np.array(states, dtype=np.float64, copy=True)
+        s[..., 2:4] = wrap_angle(s[..., 2:4])
+        return s.astype(np.float32)
+
+    def observation_space(self) -> spaces.Box:
+        reach = self.params.link1 + self.params.link2 + 0.1
+        low = np.array([-reach, self.params.base_height - reach, -np.pi, -np.pi, 0.0], dtype=np.float32)
+        high = np.array([reach, self.params.base_height + reach, np.pi, np.pi, float(self.params.n_boxes)],
+                        dtype=np.float32)
+        return spaces.Box(low=low, high=high, dtype=np.float32)
+
+    def potential(self, states: np.ndarray) -> np.ndarray:
+        """Phi(s) = -(distance of the fingertip to its configuration's goal centre) / 0.1 m."""
+        p = self.params
+        s = np.asarray(states, float)
+        gy = (np.rint(s[..., 4]) + 1) * p.box_height
+        return -np.hypot(s[..., 0] - p.target_x, s[..., 1] - gy) / 0.1
+
+    def reward(self, state, next_state, success, violated) -> np.ndarray:
+        phi1 = np.where(success, 0.0, self.potential(next_state))
+        return phi1 - self.potential(state) + 10.0 * np.asarray(success) - 10.0 * np.asarray(violated)
+
+    # --- family --------------------------------------------------------------------------------
+    def goal_joints(self, i: int) -> np.ndarray:
+        """Elbow-up joint angles at task i's goal centre (q2 < 0 on the target side)."""
+        return inverse_kinematics(self.params, np.asarray(self.params.goal_xy(i)), elbow=-1)
+
+    def relative(self, states: np.ndarray, i: int) -> np.ndarray:
+        p = self.params
+        s = np.asarray(states, float)
+        start, goal = np.asarray(p.start_xy(i)), np.asarray(p.goal_xy(i))
+        d = goal - start
+        length = float(np.hypot(*d))
+        e1, e2 = d / length, np.array([-d[1], d[0]]) / length
+        rel = s[..., :2] - goal
+        qg = self.goal_joints(i)
+        return np.stack([
+            rel @ e1 / length,
+            rel @ e2 / length,
+            wrap_angle(s[..., 2] - qg[0]),
+            wrap_angle(s[..., 3] - qg[1]),
+            s[..., 4] - i,
+        ], axis=-1)
+
+    def family(self) -> TaskFamily:
+        p = self.params
+        h = p.box_height
+        goal = BoxRegion(center=(*p.goal_xy(0), 0.0, 0.0, 0.0),
+                         half_width=(*p.goal_tolerance, math.inf, math.inf, 0.5), angular=(2, 3))
+        init = ArmStart(p, center=p.start_xy(0), half_width=p.start_noise, n=0.0, elbow=1)
+        return TaskFamily(
+            name="reacher",
+            goal=goal,
+            init=init,
+            update_goal=lambda g: g.shifted((0.0, h, 0.0, 0.0, 1.0)),  # G_{i+1} = G_i + (0, C + 1): one box up
+            update_init=lambda eta: eta.shifted((0.0, -h, 0.0, 0.0, 1.0)),  # eta_i(s + (0, H - C)): one box down
+            horizon=lambda i: p.horizon_base + p.horizon_per_task * i,
+            n_train=p.n_train,
+            n_tasks=p.n_tasks,
+            relative=self.relative,
+            params=asdict(p),
+        )
+
+    def describe(self) -> dict:
+        return {"env": self.name, "env_id": self.env_id, "params": asdict(self.params),
+                "state_labels": list(STATE_LABELS)}
+
+
+# --- MuJoCo ----------------------------------------------------------------------------------
+def build_mujoco_model(p: ReacherParams):
+    """Compile the shipped MJCF with the link lengths of ``p`` and H stack boxes (mocap bodies)."""
+    from certify.envs.mujoco_support import asset_path, import_mujoco
+
+    mujoco = import_mujoco()
+    spec = mujoco.MjSpec.from_file(str(asset_path("reacher_tower.xml")))
+    spec.body("link1").pos = [0.0, 0.0, p.base_height]
+    spec.body("link2").pos = [p.link1, 0.0, 0.0]
+    for name, length in (("link1", p.link1), ("link2", p.link2)):
+        g = spec.geom(name)
+        g.fromto = [0.0, 0.0, 0.0, length, 0.0, 0.0]
+        g.size = [p.link_radius, 0.0, 0.0]
+    spec.site("fingertip").pos = [p.link2, 0.0, 0.0]
+    spec.geom("pedestal").size = [0.03, 0.03, p.base_height / 2]
+    spec.geom("pedestal").pos = [0.0, 0.0, p.base_height / 2]
+    spec.geom("carried").size = [p.box_width / 2, p.box_width / 2, p.box_height / 2]
+    spec.option.timestep = p.dt
+    colours = ([0.55, 0.35, 0.2, 1.0], [0.7, 0.5, 0.3, 1.0])
+    for k in range(p.n_boxes):
+        body = spec.worldbody.add_body(name=f"box{k}", mocap=True, pos=[0.0, 0.0, -10.0])
+        body.add_geom(name=f"box{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                      size=[p.box_width / 2, p.box_width / 2, p.box_height / 2],
+                      contype=1, conaffinity=2, rgba=colours[k % 2])
+    return spec.compile()
+
+
+class ReacherEnv(gym.Env):
+    """Gymnasium environment ``certify/Reacher-v0``: task ``task_index`` of the tower-destacking family.
+
+    MuJoCo holds the arm and the stacks: each step adds the action's joint-angle
+    increments to the joints, runs MuJoCo's forward kinematics and collision
+    detection, and reads the fingertip back (``env.unwrapped.state`` = (x, y, q1, q2, n)).
+    A contact between a link and the floor or a stack is a violation.
+    ``reset(seed=..., options={"state": s, "task_index": i})`` starts from a given
+    state (x, y must be the forward kinematics of q1, q2; n sets the stacks) and/or
+    switches task. ``terminated`` on reaching the goal (``info["is_success"]``) or a
+    violation (``info["violation"]``); ``truncated`` at the task's horizon. Keyword
+    arguments other than ``task_index`` and ``render_mode`` are ``ReacherParams`` fields.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(self, task_index: int = 0, render_mode: str | None = None, width: int = 640, height: int = 480,
+                 **params: Any):
+        from certify.envs.mujoco_support import import_mujoco
+
+        self._mujoco = import_mujoco()
+        self.model = ReacherModel(ReacherParams.from_kwargs(**params))
+        self._family = self.model.family()
+        self.observation_space = self.model.observation_space()
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self._size = (int(height), int(width))
+        self._renderer = None
+        self.mj_model = build_mujoco_model(self.model.params)
+        self.mj_data = self._mujoco.MjData(self.mj_model)
+        m = self._mujoco
+        self._tip = m.mj_name2id(self.mj_model, m.mjtObj.mjOBJ_SITE, "fingertip")
+        self._goal_site = m.mj_name2id(self.mj_model, m.mjtObj.mjOBJ_SITE, "goal")
+        self._box_mocap = [int(self.mj_model.body_mocapid[m.mj_name2id(self.mj_model, m.mjtObj.mjOBJ_BODY, f"box{k}")])
+                           for k in range(self.model.params.n_boxes)]
+        self._carried = int(self.mj_model.body_mocapid[m.mj_name2id(self.mj_model, m.mjtObj.mjOBJ_BODY, "carried")])
+        self._set_task(task_index)
+        self._configured_n: int | None = None
+        start = self.task.init.sample(1, np.random.default_rng(0))[0]
+        self._set_joints(start[2:4], start[4])
+        self.t = 0
+
+    # --- MuJoCo state ----------------------------------------------------------------------
+    def _set_task(self, i: int) -> None:
+        self.task = self._family.task(int(i))
+        self.task_index = self.task.index
+        gx, gy = self.model.params.goal_xy(self.task_index)
+        tol = self.model.params.goal_tolerance
+        self.mj_model.site_pos[self._goal_site] = [gx, 0.0, gy]
+        self.mj_model.site_size[self._goal_site] = [tol[0], self.model.params.box_width / 2 + 0.005, tol[1]]
+
+    def _configure_stacks(self, n: float) -> None:
+        """Place the boxes for configuration n: H - n - 1 on the source, n on the target, one carried."""
+        p = self.model.params
+        n = int(np.clip(np.rint(n), 0, p.n_boxes))
+        if n == self._configured_n:
+            return
+        pos = self.mj_data.mocap_pos
+        for k, mid in enumerate(self._box_mocap):
+            level_src = k
+            moved = k >= p.n_boxes - n  # the top n boxes have been moved, the top one first
+            if moved:
+                level = p.n_boxes - 1 - k
+                pos[mid] = [p.target_x, 0.0, (level + 0.5) * p.box_height]
+            elif k == p.n_boxes - n - 1:
+                pos[mid] = [0.0, 0.0, -10.0]  # the carried box (drawn by the "carried" body)
+            else:
+                pos[mid] = [p.source_x, 0.0, (level_src + 0.5) * p.box_height]
+        self._configured_n = n
+
+    def _set_joints(self, q: np.ndarray, n: float) -> None:
+        self._configure_stacks(n)
+        self.mj_data.qpos[:2] = q
+        self._mujoco.mj_forward(self.mj_model, self.mj_data)
+        tip = self.mj_data.site_xpos[self._tip]
+        self.state = np.array([tip[0], tip[2], q[0], q[1], float(n)])
+
+    def mujoco_contact(self) -> bool:
+        """Whether MuJoCo reports a penetrating contact (only link-obstacle pairs can collide)."""
+        d = self.mj_data
+        return bool(d.ncon > 0 and np.any(d.contact.dist[: d.ncon] < 0.0))
+
+    # --- gymnasium API --------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        if "task_index" in options:
+            self._set_task(options["task_index"])
+        if options.get("state") is not None:
+            s = np.asarray(options["state"], dtype=np.float64).reshape(-1)
+            if s.shape != (5,) or not np.isfinite(s).all():
+                raise ValueError(f"options['state'] must be 5 finite numbers (x, y, q1, q2, n), got {options['state']!r}")
+            x, y = forward_kinematics(self.model.params, s[2], s[3])
+            if abs(x - s[0]) > 1e-6 or abs(y - s[1]) > 1e-6:
+                raise ValueError(f"options['state']: (x, y) = ({s[0]}, {s[1]}) is not the fingertip of the joint "
+                                 f"angles ({s[2]}, {s[3]}), which is ({x:.6f}, {y:.6f})")
+        else:
+            s = self.task.init.sample(1, self.np_random)[0]
+        self._set_joints(s[2:4], s[4])
+        self.t = 0
+        return self.model.observe(self.state), self._info(False, self.mujoco_contact())
+
+    def step(self, action):
+        a = self.model.clip_action(np.asarray(action, dtype=np.float64).reshape(2))
+        s0 = self.state
+        q = s0[2:4] + self.model.params.max_joint_step * np.clip(a, -1.0, 1.0)
+        self._set_joints(q, s0[4])
+        self.t += 1
+        violated = self.mujoco_contact()
+        success = bool(self.task.goal.contains(self.state)) and not violated
+        reward = float(self.model.reward(s0, self.state, success, violated))
+        truncated = (not (success or violated)) and self.t >= self.task.horizon
+        return self.model.observe(self.state), reward, success or violated, truncated, self._info(success, violated)
+
+    def _info(self, success: bool, violated: bool) -> dict:
+        return {"is_success": success, "violation": violated, "task_index": self.task_index, "t": self.t,
+                "distance": float(self.task.goal.distance(self.state))}
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        p = self.model.params
+        if self._renderer is None:
+            self._renderer = self._mujoco.Renderer(self.mj_model, *self._size)
+        tip = self.mj_data.site_xpos[self._tip]
+        self.mj_data.mocap_pos[self._carried] = [tip[0], 0.0, tip[2] - p.box_height / 2]
+        self._mujoco.mj_kinematics(self.mj_model, self.mj_data)
+        self._renderer.update_scene(self.mj_data, camera="side")
+        return self._renderer.render().copy()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def make_model(**params: Any) -> ReacherModel:
+    return ReacherModel(ReacherParams.from_kwargs(**params))
