@@ -15,7 +15,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from certify.envs.base import EnvModel
-from certify.tasks import TaskFamily, start_states
+from certify.tasks import ReachTask, TaskFamily, start_states
 from certify.trajectories import TrajectorySet
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -114,16 +114,17 @@ def _in_goal(tasks: dict, task_of: np.ndarray, states: np.ndarray) -> np.ndarray
 
 
 def replay(model: EnvModel, start: np.ndarray, actions: np.ndarray, task_index: int,
-           family: TaskFamily | None = None, stop_at_goal: bool = True):
+           family: TaskFamily | None = None, stop_at_goal: bool = True, task: ReachTask | None = None):
     """Replay an open-loop action sequence from ``start`` through the model's step.
 
     Returns (states, actions, solved, violated_at) where the sequence is cut at goal
     entry (if ``stop_at_goal``) or at the first violation; ``violated_at`` is the step
     index of the first violating state or None. This is how planned trajectories are
-    verified: only the replayed states count.
+    verified: only the replayed states count. ``task`` replays against an explicit
+    task (e.g. one built outside the family) instead of ``family.task(task_index)``.
     """
-    family = family or model.family()
-    task = family.task(task_index)
+    if task is None:
+        task = (family or model.family()).task(task_index)
     s = np.asarray(start, dtype=np.float64)
     states, taken = [s], []
     acts = model.clip_action(np.asarray(actions, dtype=np.float64).reshape(-1, model.action_dim))

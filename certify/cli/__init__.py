@@ -42,7 +42,7 @@ def _root(
 
 
 # modules of this package that define commands (each has ``register(app)``)
-COMMANDS = ["rollout"]
+COMMANDS = ["rollout", "plan"]
 
 
 def _register() -> None:

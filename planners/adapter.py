@@ -1,0 +1,118 @@
+"""Per-environment planning hooks, and their registry.
+
+The planners' cores (``planners.trajopt``, ``planners.kinodynamic``) know nothing
+about cars or arms: they take the dynamics from ``model.step`` and the exact
+constraints from ``model.violates``. What else a planner needs about one
+environment lives in a ``PlanningAdapter``:
+
+- ``state_bounds``: a finite box around the task (sampling domain of OMPL, variable
+  bounds of the optimizer; speed limits belong here);
+- ``constraints``: smooth, *conservative* inequality constraints g(x) >= 0 over a
+  casadi state (collision avoidance for the optimizer; exactness is restored by
+  replay verification with ``model.violates``);
+- ``warm_start``: an initial action sequence (e.g. a scripted controller's);
+- ``certainly_valid``: a cheap sound pre-test that lets the sampling planner skip
+  the exact (slower) ``model.violates`` call far from obstacles.
+
+A new environment (Reacher, Fetch) registers its adapter under its model's
+``name`` with ``register_adapter``; environments without one get
+``PlanningAdapter`` itself (no extra constraints, bounds from the task's goal and
+start distribution), which is enough for obstacle-free problems.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from certify.envs.base import EnvModel
+from certify.tasks import BoxRegion, ReachTask
+
+
+class PlanningAdapter:
+    """Environment-specific knowledge a planner may use (defaults: none beyond the model)."""
+
+    margin_default: float = 5.0
+
+    def __init__(self, model: EnvModel):
+        self.model = model
+
+    # --- domain -----------------------------------------------------------------------
+    def state_bounds(self, start: np.ndarray, task: ReachTask) -> tuple[np.ndarray, np.ndarray]:
+        """A finite box (low, high) that contains every state a solution needs to visit."""
+        g_lo, g_hi = goal_box(task).bounds(start, cap=1e3)
+        start = np.asarray(start, float)
+        return np.minimum(start, g_lo) - self.margin_default, np.maximum(start, g_hi) + self.margin_default
+
+    # --- optimizer hooks ------------------------------------------------------------------
+    def constraints(self, state: Any) -> list:
+        """Smooth conservative constraints on one casadi state column: each expression must be >= 0."""
+        return []
+
+    def warm_start(self, start: np.ndarray, task: ReachTask) -> np.ndarray | None:
+        """An initial guess of the action sequence (T, m), or None."""
+        return None
+
+    # --- sampling-planner hooks -------------------------------------------------------------
+    def certainly_valid(self, state: np.ndarray) -> bool:
+        """True only if ``state`` surely satisfies the constraints (False: ask ``model.violates``)."""
+        return False
+
+    def describe(self) -> dict:
+        return {"adapter": type(self).__name__}
+
+
+@dataclass(frozen=True)
+class GoalBox:
+    """A box goal as arrays: |s - center| <= half_width per coordinate (``angular`` ones modulo 2 pi)."""
+
+    center: np.ndarray
+    half_width: np.ndarray
+    angular: tuple[int, ...] = ()
+
+    def near(self, state: np.ndarray) -> np.ndarray:
+        """The centre, with each angular coordinate moved by whole turns to lie within pi of ``state``'s."""
+        c = self.center.copy()
+        for k in self.angular:
+            c[k] += 2 * np.pi * np.round((float(state[k]) - c[k]) / (2 * np.pi))
+        return c
+
+    def bounds(self, state: np.ndarray, shrink: float = 1.0, cap: float = 1e6) -> tuple[np.ndarray, np.ndarray]:
+        """The box (low, high) near ``state``, half-widths scaled by ``shrink`` and capped (free coordinates)."""
+        c = self.near(state)
+        h = np.minimum(self.half_width * shrink, cap)
+        return c - h, c + h
+
+
+def goal_box(task: ReachTask) -> GoalBox:
+    """The task's goal region as a ``GoalBox``; the planners here need box goals."""
+    goal = task.goal
+    if not isinstance(goal, BoxRegion):
+        raise TypeError(f"the planners need a BoxRegion goal; task {task.index} has {type(goal).__name__}")
+    return GoalBox(np.asarray(goal.center, float).copy(), np.asarray(goal.half_width, float).copy(),
+                   tuple(goal.angular))
+
+
+# model name -> "module:factory" (imported lazily) or a factory
+_ADAPTERS: dict[str, str | Callable[[EnvModel], PlanningAdapter]] = {
+    "parking": "planners.parking_adapter:ParkingAdapter",
+}
+
+
+def register_adapter(model_name: str, factory: str | Callable[[EnvModel], PlanningAdapter]) -> None:
+    """Register the planning adapter of the environment model named ``model_name``."""
+    _ADAPTERS[str(model_name)] = factory
+
+
+def adapter_for(model: EnvModel) -> PlanningAdapter:
+    """The registered adapter of ``model`` (by ``model.name``), else the generic ``PlanningAdapter``."""
+    factory = _ADAPTERS.get(getattr(model, "name", ""))
+    if factory is None:
+        return PlanningAdapter(model)
+    if isinstance(factory, str):
+        module, _, attr = factory.partition(":")
+        factory = getattr(importlib.import_module(module), attr)
+    return factory(model)

@@ -1,0 +1,204 @@
+"""OMPL kinodynamic planning: ``oc.RRT`` whose propagator is the model's own ``step``.
+
+The OMPL state is the model state plus the elapsed time t (in steps), so that the
+task's horizon is a state bound: a motion that would exceed it is invalid, and
+every plan RRT finds fits the horizon. Controls are the model's normalized
+actions (a ``RealVectorControlSpace`` over the action box); the propagation step
+size is the env's dt and control durations are whole multiples of it (between
+``min_steps`` and ``max_steps``), so the planned action sequence expands into
+per-step actions that replay exactly (the propagator calls ``model.step`` on the
+same float64 numbers as the replay).
+
+The validity checker tests the workspace box and the time bound
+(``space.satisfiesBounds``, which OMPL does not do itself) and the exact
+constraints ``model.violates``, after the adapter's cheap sound pre-test. The goal
+is the task's goal region itself (``distanceGoal`` = ``task.goal.distance``, 0 exactly
+inside), sampleable for RRT's goal bias. Seeding: ``ou.RNG.setSeed`` before the
+planner is built, and a numpy generator for goal samples, both from the seed.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from certify.envs.base import EnvModel
+from certify.tasks import ReachTask
+from planners.adapter import PlanningAdapter, adapter_for, goal_box
+from planners.base import Candidate, Planner, SearchOutcome, make_settings
+
+
+@dataclass(frozen=True)
+class KinodynamicSettings:
+    """Settings of the OMPL planner.
+
+    Attributes:
+        time_limit: seconds RRT may search (it stops at the first exact solution).
+        goal_bias: probability that RRT steers towards a goal sample.
+        min_steps, max_steps: bounds of a control's duration, in env steps.
+        time_weight: the elapsed-time coordinate is t * dt * time_weight (its weight in RRT's metric).
+        goal_probes: goal states sampled before planning; if all violate the constraints, fail at once.
+    """
+
+    time_limit: float = 30.0
+    goal_bias: float = 0.05
+    min_steps: int = 1
+    max_steps: int = 10
+    time_weight: float = 0.1
+    goal_probes: int = 256
+
+    def __post_init__(self) -> None:
+        if self.time_limit <= 0:
+            raise ValueError(f"time_limit must be positive, got {self.time_limit}")
+        if not 0.0 <= self.goal_bias <= 1.0:
+            raise ValueError(f"goal_bias must lie in [0, 1], got {self.goal_bias}")
+        if not 1 <= self.min_steps <= self.max_steps:
+            raise ValueError(f"need 1 <= min_steps <= max_steps, got {self.min_steps}, {self.max_steps}")
+        if self.time_weight <= 0:
+            raise ValueError(f"time_weight must be positive, got {self.time_weight}")
+
+
+def ompl_seed(seed: int) -> int:
+    """A positive 31-bit OMPL seed derived from any integer seed (OMPL ignores 0)."""
+    return int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, 4]).generate_state(1)[0] % (2**31 - 2)) + 1
+
+
+class OmplPlanner(Planner):
+    """Kinodynamic RRT over the model's dynamics (see the module docstring)."""
+
+    name = "ompl"
+
+    def __init__(self, model: EnvModel, adapter: PlanningAdapter | None = None, **settings):
+        super().__init__(model, make_settings(KinodynamicSettings, settings))
+        self.adapter = adapter or adapter_for(model)
+
+    def _search(self, start: np.ndarray, task: ReachTask, seed: int) -> SearchOutcome:
+        from ompl import base as ob
+        from ompl import control as oc
+        from ompl import util as ou
+
+        st = self.settings
+        model, adapter = self.model, self.adapter
+        d, m = model.state_dim, model.action_dim
+        dt = float(model.dt)
+        tau_step = dt * st.time_weight
+        ou.setLogLevel(ou.LOG_NONE)
+        ou.RNG.setSeed(ompl_seed(seed))
+        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 7])
+
+        lo, hi = adapter.state_bounds(start, task)
+        if np.any(start < lo) or np.any(start > hi):
+            return SearchOutcome([], "the start state lies outside the planning workspace box")
+        g_lo, g_hi = goal_box(task).bounds(start)
+        g_lo, g_hi = np.maximum(g_lo, lo), np.minimum(g_hi, hi)
+        if np.any(g_lo > g_hi):
+            return SearchOutcome([], "the goal region lies outside the planning workspace box")
+
+        probe = rng.uniform(g_lo, g_hi, size=(st.goal_probes, d))
+        if st.goal_probes and bool(np.all(model.violates(probe))):
+            return SearchOutcome([], f"all {st.goal_probes} sampled goal states violate the constraints "
+                                     "(the goal region lies inside an obstacle)")
+
+        space = ob.RealVectorStateSpace(d + 1)
+        bounds = ob.RealVectorBounds(d + 1)
+        for k in range(d):
+            bounds.setLow(k, float(lo[k]))
+            bounds.setHigh(k, float(hi[k]))
+        bounds.setLow(d, 0.0)
+        bounds.setHigh(d, task.horizon * tau_step + 1e-9)
+        space.setBounds(bounds)
+        cspace = oc.RealVectorControlSpace(space, m)
+        cb = ob.RealVectorBounds(m)
+        for k in range(m):
+            cb.setLow(k, float(model.action_low[k]))
+            cb.setHigh(k, float(model.action_high[k]))
+        cspace.setBounds(cb)
+        ss = oc.SimpleSetup(cspace)
+        si = ss.getSpaceInformation()
+        counts = {"propagations": 0, "validity_checks": 0, "exact_checks": 0}
+
+        def read(state) -> np.ndarray:
+            return np.array([state[k] for k in range(d)], dtype=np.float64)
+
+        def valid(state) -> bool:
+            counts["validity_checks"] += 1
+            if not space.satisfiesBounds(state):
+                return False
+            x = read(state)
+            if adapter.certainly_valid(x):
+                return True
+            counts["exact_checks"] += 1
+            return not bool(model.violates(x))
+
+        def propagate(state, control, duration, result) -> None:
+            counts["propagations"] += 1
+            x = read(state)
+            a = np.array([control[k] for k in range(m)], dtype=np.float64)
+            n = int(round(duration / dt))
+            for _ in range(n):
+                x = model.step(x, a)
+            for k in range(d):
+                result[k] = float(x[k])
+            result[d] = state[d] + n * tau_step
+
+        ss.setStateValidityChecker(valid)
+        ss.setStatePropagator(propagate)
+        si.setPropagationStepSize(dt)
+        si.setMinMaxControlDuration(st.min_steps, st.max_steps)
+        s0 = space.allocState()
+        for k in range(d):
+            s0[k] = float(start[k])
+        s0[d] = 0.0
+        ss.setStartState(s0)
+        goal = _goal_class()(si, task, d, g_lo, g_hi, task.horizon * tau_step, rng)
+        ss.setGoal(goal)
+        planner = oc.RRT(si)
+        planner.setGoalBias(st.goal_bias)
+        ss.setPlanner(planner)
+        status = ss.solve(float(st.time_limit))
+        info = {"status": str(status), **counts}
+        if not ss.haveExactSolutionPath():
+            return SearchOutcome([], f"RRT found no exact solution within {st.time_limit:g} s ({status})", info)
+        path = ss.getSolutionPath()
+        actions = []
+        for control, duration in zip(path.getControls(), path.getControlDurations()):
+            a = [control[k] for k in range(m)]
+            actions.extend([a] * int(round(duration / dt)))
+        actions = np.asarray(actions, dtype=np.float64).reshape(-1, m)
+        info["controls"] = int(path.getControlCount())
+        return SearchOutcome([Candidate(actions, {"steps_planned": len(actions)})], "", info)
+
+
+@functools.cache
+def _goal_class():
+    """The goal class (defined on first use: it subclasses an OMPL type, imported lazily)."""
+    from ompl import base as ob
+
+    class BoxGoal(ob.GoalSampleableRegion):
+        """The task's goal region (time free); samples uniformly in its box."""
+
+        def __init__(self, si, task, d, low, high, tau_max, rng):
+            super().__init__(si)
+            # OMPL accepts distance < threshold (strict): the smallest positive double makes that distance == 0,
+            # i.e. exactly task.goal.contains
+            self.setThreshold(math.ulp(0.0))
+            self._goal, self._d = task.goal, d
+            self._low, self._high, self._tau_max, self._rng = low, high, tau_max, rng
+
+        def distanceGoal(self, state) -> float:
+            x = np.array([state[k] for k in range(self._d)], dtype=np.float64)
+            return float(self._goal.distance(x))
+
+        def sampleGoal(self, state) -> None:
+            x = self._rng.uniform(self._low, self._high)
+            for k in range(self._d):
+                state[k] = float(x[k])
+            state[self._d] = float(self._rng.uniform(0.0, self._tau_max))
+
+        def maxSampleCount(self) -> int:
+            return 2**31 - 1
+
+    return BoxGoal

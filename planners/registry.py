@@ -1,0 +1,95 @@
+"""Planners by name, and planning a batch of (task, episode) pairs into a trajectory set.
+
+``get_planner("casadi", model, **settings)`` builds a planner (its module is
+imported only then); ``plan_tasks`` plans every task from the same seeded start
+states the agents' rollouts use (``certify.tasks.start_states``), so oracle and
+agent trajectories are compared from identical starts.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from certify.envs.base import EnvModel
+from certify.errors import UnknownNameError
+from certify.tasks import TaskFamily, start_states
+from certify.trajectories import TrajectorySet
+from planners.base import Planner, PlanResult
+
+# planner name -> "module:class"
+_PLANNERS: dict[str, str] = {
+    "casadi": "planners.trajopt:CasadiPlanner",
+    "ompl": "planners.kinodynamic:OmplPlanner",
+    "ompl+casadi": "planners.chain:ChainedPlanner",
+}
+
+
+def planner_names() -> list[str]:
+    """The registered planner names."""
+    return sorted(_PLANNERS)
+
+
+def get_planner(name: str, model: EnvModel, **settings) -> Planner:
+    """The planner registered as ``name`` for ``model``; unknown settings raise TypeError."""
+    key = str(name).lower()
+    if key not in _PLANNERS:
+        raise UnknownNameError(f"unknown planner {name!r}; choose one of: {', '.join(planner_names())}")
+    module, _, cls = _PLANNERS[key].partition(":")
+    return getattr(importlib.import_module(module), cls)(model, **settings)
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """The planning result of one (task, episode) pair, with its start state and seed."""
+
+    task_index: int
+    episode: int
+    start: np.ndarray
+    seed: int
+    result: PlanResult
+
+
+def episode_seed(seed: int, task_index: int, episode: int) -> int:
+    """The planner seed of one (task, episode) pair: independent streams, reproducible from ``seed``."""
+    return int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(task_index), int(episode)]).generate_state(1)[0])
+
+
+def plan_tasks(planner: Planner, model: EnvModel, task_indices: Sequence[int], episodes: int = 1, seed: int = 0,
+               family: TaskFamily | None = None,
+               progress: Callable[[EpisodeResult], None] | None = None) -> tuple[TrajectorySet, list[EpisodeResult]]:
+    """Plan every (task, episode) pair; return the set of solved (replay-verified) trajectories and all results.
+
+    Starts come from ``start_states(family, task_indices, episodes, seed)``; unsolved
+    pairs are left out of the set and listed in its ``meta["unsolved"]``.
+    """
+    family = family or model.family()
+    task_indices = [int(i) for i in task_indices]
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    starts = start_states(family, task_indices, episodes, seed)
+    results: list[EpisodeResult] = []
+    for k, start in enumerate(starts):
+        i, e = task_indices[k // episodes], k % episodes
+        s = episode_seed(seed, i, e)
+        res = EpisodeResult(i, e, start, s, planner.plan(start, family.task(i), seed=s))
+        results.append(res)
+        if progress is not None:
+            progress(res)
+    solved = [r.result.trajectory for r in results if r.result.success]
+    meta = {
+        "producer": "planners",
+        **model.describe(),
+        **planner.describe(),
+        "seed": int(seed),
+        "episodes": int(episodes),
+        "tasks": task_indices,
+        "episode_of": [r.episode for r in results if r.result.success],
+        "unsolved": [{"task_index": r.task_index, "episode": r.episode, "reason": r.result.reason}
+                     for r in results if not r.result.success],
+    }
+    ts = TrajectorySet.from_trajectories(solved, meta, model.state_dim, model.action_dim)
+    return ts, results
