@@ -17,6 +17,7 @@ from certify.errors import UnknownNameError
 _ENVS: dict[str, tuple[str, str, str, str]] = {
     "parking": ("certify.envs.parking", "make_model", "certify/Parking-v0", "certify.envs.parking:ParkingEnv"),
     "reacher": ("certify.envs.reacher", "make_model", "certify/Reacher-v0", "certify.envs.reacher:ReacherEnv"),
+    "fetch": ("certify.envs.fetch", "make_model", "certify/FetchReach-v0", "certify.envs.fetch:FetchReachEnv"),
 }
 
 
