@@ -42,7 +42,7 @@ def _root(
 
 
 # modules of this package that define commands (each has ``register(app)``)
-COMMANDS = ["rollout", "plan"]
+COMMANDS = ["rollout", "plan", "train", "check"]
 
 
 def _register() -> None:

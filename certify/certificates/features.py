@@ -1,0 +1,91 @@
+"""Certificate inputs: task-relative coordinates (or state + task index), z-scored on the training data.
+
+The certificate sees a state s of task i through ``family.to_relative(s, i)``
+when the family provides task-relative coordinates (the state relative to the
+goal, scaled by what the update functions change), so that every task, seen or
+unseen, looks alike; without such a map it sees the raw state. The task index is
+appended as one scalar feature (never a one-hot, so any i >= 0 is a valid input)
+when ``use_index`` is set: the ``paper`` parameterization needs it (its C must
+tell the tasks apart to decrease across task boundaries), the ``structured`` one
+does not when relative coordinates exist (its levels x_i carry the task). The
+features are z-scored with a mean and a scale fitted on the training states.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from certify.tasks import TaskFamily
+
+
+def task_runs(task_of_state: np.ndarray) -> list[tuple[int, int, int]]:
+    """Maximal runs (start, stop, task) of equal task index in a flat per-state array (slices, no copies)."""
+    n = task_of_state.size
+    if n == 0:
+        return []
+    cut = np.flatnonzero(np.diff(task_of_state)) + 1
+    starts = np.concatenate([[0], cut])
+    stops = np.concatenate([cut, [n]])
+    return [(int(a), int(b), int(task_of_state[a])) for a, b in zip(starts, stops, strict=True)]
+
+
+def raw_features(states: np.ndarray, task_of_state: np.ndarray, family: TaskFamily,
+                 use_relative: bool, use_index: bool) -> np.ndarray:
+    """Unnormalized inputs (n, d [+1]) for states of the given tasks (float64)."""
+    states = np.asarray(states, dtype=np.float64)
+    task_of_state = np.asarray(task_of_state, dtype=np.int64).reshape(-1)
+    if use_relative and family.relative is not None:
+        out = np.empty_like(states)
+        for a, b, i in task_runs(task_of_state):
+            out[a:b] = family.to_relative(states[a:b], i)
+    else:
+        out = states
+    if use_index:
+        out = np.concatenate([out, task_of_state[:, None].astype(np.float64)], axis=1)
+    return out
+
+
+@dataclass(frozen=True)
+class FeatureMap:
+    """How a certificate turns (s, i) into network inputs; the normalization is fitted on training data."""
+
+    state_dim: int
+    use_relative: bool
+    use_index: bool
+    mean: tuple[float, ...]
+    scale: tuple[float, ...]
+
+    @property
+    def input_dim(self) -> int:
+        return self.state_dim + int(self.use_index)
+
+    @classmethod
+    def fit(cls, states: np.ndarray, task_of_state: np.ndarray, family: TaskFamily,
+            use_relative: bool = True, use_index: bool = False) -> FeatureMap:
+        """Fit the z-score on the given (training) states; constant features keep scale 1."""
+        raw = raw_features(states, task_of_state, family, use_relative, use_index)
+        mean = raw.mean(axis=0)
+        scale = raw.std(axis=0)
+        scale = np.where(scale > 1e-8, scale, 1.0)
+        return cls(int(np.asarray(states).shape[1]), bool(use_relative and family.relative is not None),
+                   bool(use_index), tuple(mean.tolist()), tuple(scale.tolist()))
+
+    def __call__(self, states: np.ndarray, task_of_state: np.ndarray, family: TaskFamily) -> np.ndarray:
+        """Normalized inputs, float32 (n, input_dim)."""
+        states = np.asarray(states)
+        if states.ndim != 2 or states.shape[1] != self.state_dim:
+            raise ValueError(f"the certificate expects states of dimension {self.state_dim}, "
+                             f"got an array of shape {states.shape}")
+        raw = raw_features(states, task_of_state, family, self.use_relative, self.use_index)
+        return ((raw - np.asarray(self.mean)) / np.asarray(self.scale)).astype(np.float32)
+
+    def to_dict(self) -> dict:
+        return {"state_dim": self.state_dim, "use_relative": self.use_relative, "use_index": self.use_index,
+                "mean": list(self.mean), "scale": list(self.scale)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> FeatureMap:
+        return cls(int(d["state_dim"]), bool(d["use_relative"]), bool(d["use_index"]),
+                   tuple(float(x) for x in d["mean"]), tuple(float(x) for x in d["scale"]))

@@ -1,0 +1,233 @@
+"""The ``Certificate``: a network, a parameterization, an input map, a margin rule and a task family.
+
+Parameterizations (``PARAMETERIZATIONS``):
+
+- ``structured`` (default): C(s, i) = x_{i+1} + (x_i - x_{i+1}) V(s, i), with the
+  fixed levels x_i = 1/(1+i) of ``MarginRule`` and a learned progress
+  V = delta + (1 - 2 delta) sigmoid(net) in (0, 1) (delta = 1e-6, computed in
+  float64, so V never rounds to 0 or 1). Then x_{i+1} < C(s, i) < x_i for every
+  state: condition 1 (C >= 0) and condition 3 (C(s, i) > x_{i+1} > C(t, i+1))
+  hold by construction, for every state and every task index, and the checker
+  asserts them. Condition 2 with eps_i = (x_i - x_{i+1}) epsV_i is "V drops by
+  epsV_i per step". This generalizes Theorem 3.3's construction, where V is the
+  remaining fraction (l_i - j) / l_i of the trajectory.
+- ``paper``: a free C(s, i) = softplus(net) >= 0, trained on conditions 2 and 3
+  with the paper's hinge loss, for reproduction. Its known failure (RESEARCH.md:
+  with a fixed eps it collapses towards the softplus floor on unseen tasks) is
+  measured by benchmarks/litmus.py and reported, not hidden.
+
+Inputs come from ``FeatureMap`` (task-relative coordinates when the family has
+them; the task index as a scalar where the parameterization needs it), so any
+task index i >= 0 is a valid input.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+import torch
+from torch import nn
+
+from certify.certificates.features import FeatureMap
+from certify.certificates.margins import MarginRule
+from certify.certificates.networks import FEEDS, sequence_layouts
+from certify.errors import CertifyError, UnknownNameError
+from certify.tasks import TaskFamily
+from certify.trajectories import TrajectorySet
+
+DELTA = 1e-6
+"""How far the structured progress V stays from 0 and 1."""
+
+
+class CertificateError(CertifyError, ValueError):
+    """A certificate cannot be built, trained, loaded or applied to the given data."""
+
+
+class Parameterization(Protocol):
+    """How network outputs become certificate values."""
+
+    name: str
+    by_construction: tuple[int, ...]
+    """Conditions of Definition 3.2 that hold for every input by construction."""
+
+    def uses_index(self, family: TaskFamily) -> bool:
+        """Whether the network needs the task index as an input feature."""
+
+    def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule) -> torch.Tensor:
+        """C(s, i) from the network output ``out`` and the per-state task index ``task``."""
+
+    def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
+        """Per-task divisor of the hinge terms (so tasks weigh alike in the loss)."""
+
+
+@dataclass(frozen=True)
+class Structured:
+    name: str = "structured"
+    by_construction: tuple[int, ...] = (1, 3)
+
+    def uses_index(self, family: TaskFamily) -> bool:
+        return family.relative is None
+
+    def progress(self, out: torch.Tensor) -> torch.Tensor:
+        return DELTA + (1.0 - 2.0 * DELTA) * torch.sigmoid(out)
+
+    def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule) -> torch.Tensor:
+        i = task.to(out.dtype)
+        low = 1.0 / (2.0 + i)
+        gap = 1.0 / ((1.0 + i) * (2.0 + i))
+        return low + gap * self.progress(out)
+
+    def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
+        return np.asarray(rule.level_gap(task), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Paper:
+    name: str = "paper"
+    by_construction: tuple[int, ...] = (1,)
+
+    def uses_index(self, family: TaskFamily) -> bool:
+        return True
+
+    def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule) -> torch.Tensor:
+        return nn.functional.softplus(out)
+
+    def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
+        return np.ones(np.shape(task), dtype=np.float64)
+
+
+PARAMETERIZATIONS: dict[str, Parameterization] = {"structured": Structured(), "paper": Paper()}
+
+
+def parameterization(name: str) -> Parameterization:
+    if name not in PARAMETERIZATIONS:
+        raise UnknownNameError(
+            f"unknown certificate parameterization {name!r}; choose one of: {', '.join(sorted(PARAMETERIZATIONS))}")
+    return PARAMETERIZATIONS[name]
+
+
+@dataclass
+class Certificate:
+    """A trained certificate C(s, i) over a task family.
+
+    Attributes:
+        network: the torch module (``MLPNet`` or ``LSTMNet``).
+        model: "mlp" or "lstm".
+        param: "structured" or "paper".
+        features: the input map with its fitted normalization.
+        margins: the eps rule.
+        family: the task family (relative coordinates, horizons).
+        feed: how the LSTM is fed by default ("single" or "concatenated").
+        env: the environment name (rebuilds the family on load), if known.
+        family_params: the environment parameters the family was built with.
+        training: training configuration and log summary (stored in the file header).
+    """
+
+    network: nn.Module
+    model: str
+    param: str
+    features: FeatureMap
+    margins: MarginRule
+    family: TaskFamily
+    feed: str = "single"
+    env: str | None = None
+    family_params: dict = field(default_factory=dict)
+    training: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.feed not in FEEDS:
+            raise UnknownNameError(f"unknown LSTM feed {self.feed!r}; choose one of: {', '.join(FEEDS)}")
+        self.network.eval()
+
+    # --- identity ---------------------------------------------------------------------------
+    @property
+    def kind(self) -> str:
+        """e.g. "structured-mlp"."""
+        return f"{self.param}-{self.model}"
+
+    @property
+    def parameterization(self) -> Parameterization:
+        return parameterization(self.param)
+
+    @property
+    def state_dim(self) -> int:
+        return self.features.state_dim
+
+    # --- margins -------------------------------------------------------------------------------
+    def eps(self, i: int) -> float:
+        """eps_i of task i (from the task's horizon; any i >= 0)."""
+        if i < 0:
+            raise ValueError(f"task index must be non-negative, got {i}")
+        return float(self.margins.eps(int(i), self.family.horizon(int(i))))
+
+    def eps_of(self, task_index: np.ndarray) -> np.ndarray:
+        """eps_i for an array of task indices (vectorized over the distinct tasks)."""
+        task_index = np.asarray(task_index, dtype=np.int64)
+        uniq, inv = np.unique(task_index, return_inverse=True)
+        return np.array([self.eps(int(i)) for i in uniq], dtype=np.float64)[inv.reshape(task_index.shape)]
+
+    def bounds(self, task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lower, upper) exclusive bounds of C for each task index, if the parameterization has them."""
+        if self.param != "structured":
+            return None
+        return self.margins.level(np.asarray(task_index) + 1), self.margins.level(task_index)
+
+    def eps_table(self, indices: list[int] | None = None) -> dict[str, float]:
+        """eps per task ("0": eps_0, ...), for the family's tasks 0..n_tasks-1 unless given."""
+        indices = list(range(self.family.n_tasks)) if indices is None else indices
+        return {str(i): self.eps(i) for i in indices}
+
+    # --- evaluation ----------------------------------------------------------------------------
+    def check_input(self, ts: TrajectorySet) -> None:
+        if ts.state_dim != self.state_dim:
+            raise CertificateError(f"the certificate ({self.kind}) expects states of dimension {self.state_dim}, "
+                                   f"the trajectory set has dimension {ts.state_dim}")
+
+    def network_outputs(self, ts: TrajectorySet, feed: str | None = None) -> torch.Tensor:
+        """Raw network outputs at every state of ``ts`` (float32, flat, aligned with ``ts.states``)."""
+        self.check_input(ts)
+        task_of_state = np.repeat(ts.task_index, ts.lengths)
+        x = torch.from_numpy(self.features(ts.states, task_of_state, self.family))
+        with torch.inference_mode():
+            if not getattr(self.network, "sequential", False):
+                return self.network(x)
+            out = torch.empty(x.shape[0])
+            for layout in sequence_layouts(ts, feed or self.feed):
+                batch = self.network(layout.gather(x))
+                out[torch.from_numpy(layout.index[layout.mask])] = batch[torch.from_numpy(layout.mask)]
+            return out
+
+    def values(self, ts: TrajectorySet, feed: str | None = None) -> np.ndarray:
+        """C at every state of ``ts`` (float64, flat, aligned with ``ts.states``).
+
+        The LSTM is fed each trajectory alone with its task index (``feed="single"``)
+        unless ``feed="concatenated"`` (the paper's feeding) is asked for.
+        """
+        out = self.network_outputs(ts, feed).to(torch.float64)
+        task = torch.from_numpy(np.repeat(ts.task_index, ts.lengths))
+        return self.parameterization.transform(out, task, self.margins).numpy()
+
+    def values_at(self, states: np.ndarray, task_index: int | np.ndarray) -> np.ndarray:
+        """C(s, i) for arbitrary states (MLP certificates only: a true function of (s, i))."""
+        if getattr(self.network, "sequential", False):
+            raise CertificateError("an LSTM certificate has values only along sequences; use values(trajectory set)")
+        states = np.asarray(states, dtype=np.float64)
+        task = np.broadcast_to(np.asarray(task_index, dtype=np.int64), states.shape[:1])
+        order = np.argsort(task, kind="stable")
+        x = torch.from_numpy(self.features(states[order], task[order], self.family))
+        with torch.inference_mode():
+            out = self.network(x).to(torch.float64)
+        vals = self.parameterization.transform(out, torch.from_numpy(task[order].copy()), self.margins).numpy()
+        res = np.empty_like(vals)
+        res[order] = vals
+        return res
+
+    # --- files ------------------------------------------------------------------------------------
+    def save(self, path: str | Path) -> Path:
+        """Write the certificate (state dict + JSON header), atomically; see ``certify.certificates.io``."""
+        from certify.certificates.io import save_certificate
+
+        return save_certificate(self, path)

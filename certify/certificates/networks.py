@@ -1,0 +1,170 @@
+"""The networks under a certificate: an MLP over (s, i) and an LSTM over trajectories.
+
+Both map normalized inputs (``features.FeatureMap``) to one real output per
+state (a logit for the ``structured`` progress, a pre-softplus value for the
+``paper`` certificate):
+
+- ``mlp``: a true function of (s, i); ``forward(x)`` takes (..., d).
+- ``lstm``: as in the paper, a recurrent net over a sequence of states;
+  ``forward(x)`` takes (B, T, d) and returns (B, T). Its value at a state depends
+  on the states before it in the sequence it is fed: by default each trajectory
+  alone (so C(s_j, i) is a function of s_0..s_j and i), optionally the paper's
+  concatenation of one trajectory per task in task order (then it also depends
+  on the earlier tasks' trajectories). ``SequenceLayout`` builds those batches.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from certify.errors import UnknownNameError
+from certify.trajectories import TrajectorySet
+
+
+class MLPNet(nn.Module):
+    """tanh MLP: input_dim -> hidden x layers -> 1."""
+
+    sequential = False
+
+    def __init__(self, input_dim: int, hidden: int = 64, layers: int = 2):
+        super().__init__()
+        dims = [input_dim] + [hidden] * layers
+        mods: list[nn.Module] = []
+        for a, b in zip(dims[:-1], dims[1:], strict=True):
+            mods += [nn.Linear(a, b), nn.Tanh()]
+        mods.append(nn.Linear(dims[-1], 1))
+        self.body = nn.Sequential(*mods)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x).squeeze(-1)
+
+
+class LSTMNet(nn.Module):
+    """LSTM (batch first) followed by a linear read-out: (B, T, d) -> (B, T)."""
+
+    sequential = True
+
+    def __init__(self, input_dim: int, hidden: int = 32, layers: int = 1):
+        super().__init__()
+        self.lstm = nn.LSTM(input_dim, hidden, num_layers=layers, batch_first=True)
+        self.head = nn.Linear(hidden, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out, _ = self.lstm(x)
+        return self.head(out).squeeze(-1)
+
+
+@dataclass(frozen=True)
+class NetworkSpec:
+    """A network kind: its class and default sizes."""
+
+    factory: Callable[..., nn.Module]
+    hidden: int
+    layers: int
+
+
+NETWORKS: dict[str, NetworkSpec] = {
+    "mlp": NetworkSpec(MLPNet, hidden=64, layers=2),
+    "lstm": NetworkSpec(LSTMNet, hidden=32, layers=1),
+}
+
+
+def network_spec(name: str) -> NetworkSpec:
+    if name not in NETWORKS:
+        raise UnknownNameError(f"unknown certificate network {name!r}; choose one of: {', '.join(sorted(NETWORKS))}")
+    return NETWORKS[name]
+
+
+def build_network(name: str, input_dim: int, hidden: int | None = None, layers: int | None = None) -> nn.Module:
+    spec = network_spec(name)
+    return spec.factory(input_dim, hidden=hidden or spec.hidden, layers=layers or spec.layers)
+
+
+# --- feeding sequences to the LSTM --------------------------------------------------------------
+
+FEEDS = ("single", "concatenated")
+
+
+@dataclass(frozen=True)
+class SequenceLayout:
+    """Padded sequences over flat state indices: ``index`` (B, T) into the flat states, ``mask`` (B, T)."""
+
+    index: np.ndarray
+    mask: np.ndarray
+
+    @classmethod
+    def from_sequences(cls, sequences: list[np.ndarray]) -> SequenceLayout:
+        lengths = np.array([len(s) for s in sequences], dtype=np.int64)
+        t_max = int(lengths.max(initial=0))
+        index = np.zeros((len(sequences), t_max), dtype=np.int64)
+        mask = np.arange(t_max)[None, :] < lengths[:, None]
+        if len(sequences):
+            index[mask] = np.concatenate(sequences)
+        return cls(index, mask)
+
+    @classmethod
+    def of_ranges(cls, starts: np.ndarray, lengths: np.ndarray) -> SequenceLayout:
+        """Sequences that are contiguous ranges [start, start + length) of the flat states."""
+        t_max = int(lengths.max(initial=0))
+        pos = np.arange(t_max)[None, :]
+        mask = pos < lengths[:, None]
+        index = np.where(mask, starts[:, None] + pos, 0)
+        return cls(index.astype(np.int64), mask)
+
+    def gather(self, x: torch.Tensor) -> torch.Tensor:
+        """Padded batch (B, T, d) of the flat per-state inputs x (n, d); padding repeats state 0 (masked)."""
+        return x[torch.from_numpy(self.index)]
+
+    def scatter(self, out: torch.Tensor, n: int) -> torch.Tensor:
+        """Flat per-state outputs (n,) from padded outputs (B, T)."""
+        mask = torch.from_numpy(self.mask)
+        flat = out.new_empty(n)
+        flat[torch.from_numpy(self.index[self.mask])] = out[mask]
+        return flat
+
+
+def sequence_layouts(ts: TrajectorySet, feed: str = "single", max_states: int = 1 << 18) -> list[SequenceLayout]:
+    """Batches of sequences covering every state of ``ts`` once.
+
+    ``single``: each trajectory is one sequence (sorted by length into batches of
+    about ``max_states`` padded states). ``concatenated``: the paper's feeding; the
+    k-th trajectory of each task (in set order) are chained in increasing task
+    order into one sequence (k = 0, 1, ...).
+    """
+    if feed not in FEEDS:
+        raise UnknownNameError(f"unknown LSTM feed {feed!r}; choose one of: {', '.join(FEEDS)}")
+    starts = ts.state_offsets[:-1]
+    if feed == "single":
+        order = np.argsort(ts.lengths, kind="stable")
+        layouts, batch = [], []
+        for k in order:
+            batch.append(k)
+            if len(batch) * int(ts.lengths[k]) >= max_states:
+                sel = np.array(batch)
+                layouts.append(SequenceLayout.of_ranges(starts[sel], ts.lengths[sel]))
+                batch = []
+        if batch:
+            sel = np.array(batch)
+            layouts.append(SequenceLayout.of_ranges(starts[sel], ts.lengths[sel]))
+        return layouts
+    episode = episode_numbers(ts)
+    chains = []
+    for e in np.unique(episode):
+        ks = np.flatnonzero(episode == e)
+        ks = ks[np.argsort(ts.task_index[ks], kind="stable")]
+        chains.append(np.concatenate([np.arange(starts[k], starts[k] + ts.lengths[k]) for k in ks]))
+    return [SequenceLayout.from_sequences(chains)] if chains else []
+
+
+def episode_numbers(ts: TrajectorySet) -> np.ndarray:
+    """Episode number of each trajectory: its rank among the trajectories of its task, in set order."""
+    episode = np.zeros(len(ts), dtype=np.int64)
+    for i in np.unique(ts.task_index):
+        ks = np.flatnonzero(ts.task_index == i)
+        episode[ks] = np.arange(ks.size)
+    return episode

@@ -1,0 +1,262 @@
+"""Training a certificate with the paper's hinge loss (section 3.4), seeded and deterministic.
+
+Loss (one full-batch gradient step per epoch; the training sets are small):
+
+- condition 2: mean over the training transitions (s_j, s_{j+1}) whose two states
+  lie outside G_i of max(0, (C(s_{j+1}, i) + m_i - C(s_j, i)) / w_i), with the
+  training margin m_i = (1 + slack) eps_i and a per-task weight w_i (the
+  structured parameterization divides by x_i - x_{i+1}, so its hinge reads
+  max(0, V_{j+1} + (1 + slack) epsV_i - V_j) and every task weighs alike; the
+  paper parameterization uses w_i = 1, the paper's loss up to the mean);
+- condition 3 (``paper`` only; ``structured`` has it by construction): mean over
+  pairs (s, t) of a last state s of a task-i training trajectory and a first state t
+  of a task-(i+1) training trajectory of max(0, C(t, i+1) + m_i - C(s, i)): the
+  paper's sum over s in G_i and t ~ eta_{i+1}, with t taken from the training data.
+
+Training stops at the first epoch (after ``min_steps``) at which every training
+transition has a margin of at least ``stop_margin`` eps_i (and every training
+condition-3 pair is decreasing, in ``paper`` mode), or at ``max_steps``. The
+reported training violations are recounted afterwards by the evaluation path
+at the required margin eps_i (margin <= 0 is a violation), exactly as the checker counts them.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+import torch
+
+from certify.certificates.features import FeatureMap
+from certify.certificates.margins import MarginRule
+from certify.certificates.models import Certificate, CertificateError, parameterization
+from certify.certificates.networks import build_network, network_spec, sequence_layouts
+from certify.tasks import TaskFamily
+from certify.trajectories import TrajectorySet
+
+DEFAULT_LR = {"mlp": 3e-3, "lstm": 1e-2}
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """Training settings (all optional keyword arguments of ``train_certificate``).
+
+    Attributes:
+        hidden, layers: network sizes (defaults per network: mlp 64 x 2, lstm 32 x 1).
+        lr: Adam learning rate (default per network: mlp 3e-3, lstm 1e-2).
+        min_steps: epochs before the stopping test applies.
+        max_steps: cap on the epochs.
+        slack: the hinge's margin is (1 + slack) eps_i, so the trained margins exceed eps_i.
+        stop_margin: stop once every training margin C_j - C_{j+1} - eps_i exceeds stop_margin * eps_i.
+        fraction: f of the margin rule epsV_i = f / N_i.
+        feed: LSTM feeding, "single" (each trajectory alone, default) or "concatenated" (the paper's).
+        threads: torch intra-op threads while training (restored afterwards); the default 1 is both
+            deterministic across machines and fastest for these small full batches (on a shared
+            2-core machine two threads made a 1500 x 64 linear layer 10x slower).
+    """
+
+    hidden: int | None = None
+    layers: int | None = None
+    lr: float | None = None
+    min_steps: int = 100
+    max_steps: int = 5000
+    slack: float = 3.0
+    stop_margin: float = 0.1
+    fraction: float = 0.25
+    feed: str = "single"
+    threads: int = 1
+
+    @classmethod
+    def from_kwargs(cls, **kwargs) -> TrainingConfig:
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - names)
+        if unknown:
+            raise TypeError(f"unknown training option(s) {unknown}; known: {sorted(names)}")
+        cfg = cls(**kwargs)
+        if cfg.min_steps < 0 or cfg.max_steps < 1 or cfg.min_steps > cfg.max_steps:
+            raise ValueError(f"need 0 <= min_steps <= max_steps, max_steps >= 1; got {cfg.min_steps}, {cfg.max_steps}")
+        if cfg.slack < 0 or cfg.stop_margin < 0:
+            raise ValueError("slack and stop_margin must be non-negative")
+        return cfg
+
+
+@dataclass
+class TrainingLog:
+    """What a training run did.
+
+    Attributes:
+        loss: the loss at every epoch (before that epoch's step).
+        epochs: epochs run (gradient steps taken).
+        converged: whether the stopping test was met before the cap.
+        violations: training violations at the required margin eps_i, counted by the checker's rule.
+        transitions: training transitions checked for condition 2 (both states outside the goal).
+        pairs: training condition-3 pairs (paper mode).
+        seconds: wall time of the training loop.
+        seed: the seed.
+    """
+
+    loss: list[float] = field(default_factory=list)
+    epochs: int = 0
+    converged: bool = False
+    violations: int = -1
+    transitions: int = 0
+    pairs: int = 0
+    seconds: float = 0.0
+    seed: int = 0
+
+    @property
+    def final_loss(self) -> float:
+        return self.loss[-1] if self.loss else float("nan")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@contextmanager
+def torch_threads(n: int | None):
+    """Run a block with ``n`` torch intra-op threads (None: leave as is), restoring the previous count."""
+    before = torch.get_num_threads()
+    if n:
+        torch.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def refuse_unsolved(ts: TrajectorySet) -> None:
+    """Raise CertificateError naming the training trajectories that do not solve their tasks."""
+    if len(ts) == 0:
+        raise CertificateError("the training set has no trajectories")
+    last = ts.state_offsets[1:] - 1
+    bad = np.flatnonzero(~ts.solved | ~ts.goal_mask[last])
+    if bad.size:
+        names = ", ".join(f"{k} (task {ts.task_index[k]})" for k in bad[:10])
+        more = f" and {bad.size - 10} more" if bad.size > 10 else ""
+        raise CertificateError(f"a certificate is trained on trajectories that solve their tasks; "
+                               f"{bad.size} do not (end outside their goal or marked unsolved): "
+                               f"trajectory {names}{more}")
+
+
+def condition3_pairs(ts: TrajectorySet) -> tuple[np.ndarray, np.ndarray]:
+    """All (last state of a task-i trajectory, first state of a task-(i+1) trajectory) flat index pairs."""
+    so = ts.state_offsets
+    last, first = [], []
+    for i in np.unique(ts.task_index):
+        a = np.flatnonzero(ts.task_index == i)
+        b = np.flatnonzero(ts.task_index == i + 1)
+        if a.size and b.size:
+            la, fb = np.meshgrid(so[a + 1] - 1, so[b], indexing="ij")
+            last.append(la.ravel())
+            first.append(fb.ravel())
+    if not last:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(last), np.concatenate(first)
+
+
+def train_certificate(ts: TrajectorySet, family: TaskFamily, model: str = "mlp", param: str = "structured",
+                      seed: int = 0, **config) -> tuple[Certificate, TrainingLog]:
+    """Train a certificate on trajectories that solve their (training) tasks.
+
+    Args:
+        ts: training trajectories (each must solve its task; refused otherwise, naming them).
+        family: the task family (relative coordinates, horizons for eps_i).
+        model: "mlp" or "lstm".
+        param: "structured" (default) or "paper".
+        seed: seeds the network initialization (the run is deterministic given it).
+        **config: ``TrainingConfig`` fields.
+
+    Returns:
+        (certificate, log).
+    """
+    cfg = TrainingConfig.from_kwargs(**config)
+    with torch_threads(cfg.threads):
+        return _train(ts, family, model, param, seed, cfg)
+
+
+def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: int,
+           cfg: TrainingConfig) -> tuple[Certificate, TrainingLog]:
+    spec = network_spec(model)
+    par = parameterization(param)
+    refuse_unsolved(ts)
+    rule = MarginRule(cfg.fraction)
+    task_of_state = np.repeat(ts.task_index, ts.lengths)
+    fmap = FeatureMap.fit(ts.states, task_of_state, family, use_relative=True, use_index=par.uses_index(family))
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        net = build_network(model, fmap.input_dim, cfg.hidden, cfg.layers)
+    meta = ts.meta or {}
+    cert = Certificate(net, model, param, fmap, rule, family, feed=cfg.feed, env=meta.get("env"),
+                       family_params=dict(meta.get("params") or {}))
+
+    # --- the training data, as index arrays ---
+    first, traj = ts.transition_index()
+    keep = ~ts.goal_mask[first] & ~ts.goal_mask[first + 1]
+    first, traj = first[keep], traj[keep]
+    tr_task = ts.task_index[traj]
+    eps2 = cert.eps_of(tr_task)
+    w2 = par.loss_scale(tr_task, rule)
+    last3, first3 = condition3_pairs(ts) if 3 not in par.by_construction else (np.zeros(0, np.int64),) * 2
+    c3_task = task_of_state[last3]
+    eps3 = cert.eps_of(c3_task) if c3_task.size else np.zeros(0)
+    w3 = par.loss_scale(c3_task, rule)
+
+    x = torch.from_numpy(fmap(ts.states, task_of_state, family))
+    task_t = torch.from_numpy(task_of_state)
+    t_first, t_next = torch.from_numpy(first), torch.from_numpy(first + 1)
+    t_eps2, t_w2 = torch.from_numpy(eps2), torch.from_numpy(w2)
+    t_last3, t_first3 = torch.from_numpy(last3), torch.from_numpy(first3)
+    t_eps3, t_w3 = torch.from_numpy(eps3), torch.from_numpy(w3)
+    layouts = sequence_layouts(ts, cfg.feed) if spec.factory.sequential else []
+    n = x.shape[0]
+
+    def forward() -> torch.Tensor:
+        if not layouts:
+            return net(x)
+        out = x.new_zeros(n)
+        for lay in layouts:
+            out = out.index_put((torch.from_numpy(lay.index[lay.mask]),),
+                                net(lay.gather(x))[torch.from_numpy(lay.mask)])
+        return out
+
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr or DEFAULT_LR[model])
+    log = TrainingLog(seed=seed, transitions=int(first.size), pairs=int(last3.size))
+    net.train()
+    t0 = time.perf_counter()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        for step in range(cfg.max_steps + 1):
+            c = par.transform(forward().to(torch.float64), task_t, rule)
+            d2 = c[t_first] - c[t_next] - t_eps2          # condition-2 margins at eps_i
+            loss = torch.relu(cfg.slack * t_eps2 - d2).div(t_w2).mean() if d2.numel() else c.sum() * 0
+            ok = bool((d2 > cfg.stop_margin * t_eps2).all())
+            if t_last3.numel():
+                d3 = c[t_last3] - c[t_first3]
+                loss = loss + torch.relu((1 + cfg.slack) * t_eps3 - d3).div(t_w3).mean()
+                ok = ok and bool((d3 > cfg.stop_margin * t_eps3).all())
+            log.loss.append(float(loss.detach()))
+            if (ok and step >= cfg.min_steps) or step == cfg.max_steps:
+                log.converged = ok
+                break
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            log.epochs = step + 1
+    log.seconds = time.perf_counter() - t0
+    net.eval()
+    log.violations = count_training_violations(cert, ts)
+    cert.training = {"config": asdict(cfg), "log": log.to_dict()}
+    return cert, log
+
+
+def count_training_violations(cert: Certificate, ts: TrajectorySet) -> int:
+    """Violations of conditions 2 (and 3 for non-structured certificates) on the training set, the checker's rule."""
+    c = cert.values(ts)
+    first, traj = ts.transition_index()
+    keep = ~ts.goal_mask[first] & ~ts.goal_mask[first + 1]
+    first, traj = first[keep], traj[keep]
+    n = int(np.sum(c[first] - c[first + 1] - cert.eps_of(ts.task_index[traj]) <= 0))
+    last3, first3 = condition3_pairs(ts)
+    return n + int(np.sum(c[last3] - c[first3] <= 0))

@@ -1,0 +1,104 @@
+"""``certify check``: check trajectories against a certificate; report, counterexamples and plots.
+
+``run_check`` is the command's core (a trajectory set and a certificate in,
+artefacts out), so that other commands (checking an agent's rollouts) reuse it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from certify.cli.common import console, fail, provenance, write_json
+
+
+@dataclass
+class CheckArtefacts:
+    """What ``run_check`` produced."""
+
+    result: object
+    report: dict
+    files: list[Path]
+
+
+def result_table(result, title: str) -> Table:
+    """Per task: split, trajectories, solved, checks, violations by condition, violation %, passed, min margin."""
+    table = Table(title=title)
+    for col in ("task", "split", "traj.", "solved", "checks", "c1", "c2", "c3", "viol. %", "passed", "min margin"):
+        table.add_column(col, justify="right")
+    for t in result.tasks:
+        table.add_row(str(t.index), t.split, str(t.trajectories), str(t.solved), str(t.transitions),
+                      str(t.violations[1]), str(t.violations[2]), str(t.violations[3]), f"{t.violation_pct:.2f}",
+                      "yes" if t.passed else "[red]no[/]", "-" if t.min_margin is None else f"{t.min_margin:.3g}")
+    return table
+
+
+def run_check(ts, cert, out_dir: Path, threshold: float = 10.0, agent: str | None = None,
+              certificate_path: Path | None = None, fmt: str = "parquet", feed: str | None = None,
+              inputs: dict | None = None, seeds: dict | None = None, plots: bool = True) -> CheckArtefacts:
+    """Check ``ts`` against ``cert`` and write ``report.json``, the counterexamples and the plots under ``out_dir``."""
+    from certify.certificates import certificate_sha256
+    from certify.plots import plot_certificate_values, plot_training_loss
+    from verifiers.counterexamples import WRITERS, counterexamples
+    from verifiers.empirical import check
+
+    if fmt not in WRITERS:
+        fail(f"--format: unknown format {fmt!r}; choose one of: {', '.join(sorted(WRITERS))}")
+    if cert.env and ts.meta.get("env") and ts.meta["env"] != cert.env:
+        fail(f"the trajectories are of environment {ts.meta['env']!r}, the certificate of {cert.env!r}")
+    result = check(cert, ts, cert.family, threshold=threshold, feed=feed)
+    sha = certificate_sha256(certificate_path) if certificate_path else None
+    agent = agent if agent is not None else str(ts.meta.get("agent", ts.meta.get("policy", "")))
+    env_id = ts.meta.get("env_id") or ts.meta.get("env")
+    tasks_present = [t.index for t in result.tasks]
+    cpath = str(certificate_path) if certificate_path else None
+    report = result.to_report(agent=agent, env=env_id, certificate_path=cpath,
+                              certificate_sha256=sha, eps=cert.eps_table(tasks_present),
+                              provenance=provenance(seeds=seeds, inputs=inputs))
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = [write_json(out_dir / "report.json", report)]
+    cx = counterexamples(result, agent=agent, certificate_sha256=sha, env_id=env_id)
+    files.append(WRITERS[fmt](cx, out_dir / f"counterexamples.{fmt}"))
+    if plots:
+        files += plot_certificate_values(result, out_dir / "certificate_values")
+        loss = (cert.training.get("log") or {}).get("loss") or []
+        if loss:
+            files += plot_training_loss([loss], out_dir / "training_loss", title=f"{cert.kind} training loss")
+    return CheckArtefacts(result, report, files)
+
+
+def check_command(
+    trajectories: Path = typer.Option(..., "--trajectories", help="trajectory set (.npz) to check"),
+    certificate: Path = typer.Option(..., "--certificate", help="certificate file (.pt) from certify train"),
+    output: Path = typer.Option(..., "-o", "--output", help="folder for report.json, counterexamples, plots"),
+    threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
+    fmt: str = typer.Option("parquet", "--format", help="counterexample file format: parquet or npz"),
+    feed: str | None = typer.Option(None, "--feed", help="LSTM feeding: single or concatenated"),
+    fail_over: float | None = typer.Option(None, "--fail-over", help="exit 1 if the test violation % exceeds this"),
+) -> None:
+    """Check trajectories against a certificate (Definition 3.2) and print a per-task table."""
+    from certify.certificates import load_certificate
+    from certify.trajectories import TrajectorySet
+
+    ts = TrajectorySet.load(trajectories)
+    cert = load_certificate(certificate)
+    art = run_check(ts, cert, output, threshold=threshold, certificate_path=certificate, fmt=fmt, feed=feed,
+                    inputs={"trajectories": trajectories, "certificate": certificate})
+    r = art.result
+    console.print(result_table(r, f"{trajectories.name} against {cert.kind} (threshold {threshold:g} %)"))
+    s = art.report["summary"]
+    console.print(f"N_pi = {s['violations']} violations in {s['transitions']} checks ({s['violation_pct']:.2f} %), "
+                  f"test {s['test']['violation_pct']:.2f} %; {s['passed']}/{s['tasks']} tasks passed; "
+                  f"{s['solved']}/{s['trajectories']} trajectories solved; "
+                  f"{100 * s['zero_violation_share']:.0f} % of trajectories without violation")
+    console.print(f"wrote {', '.join(str(f) for f in art.files)}")
+    if fail_over is not None and s["test"]["violation_pct"] > fail_over:
+        raise typer.Exit(1)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("check")(check_command)

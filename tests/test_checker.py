@@ -1,0 +1,252 @@
+"""The Definition 3.2 checker: Theorem 3.3's construction, planted faults, goal exclusion, counterexample export."""
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+import certify
+from certify.certificates import MarginRule, certificate_sha256, train_certificate
+from certify.cli import main
+from certify.policies import ParkingPathFollower, RandomPolicy
+from certify.rollout import rollout
+from certify.trajectories import Trajectory, TrajectorySet
+from verifiers.counterexamples import counterexamples, read_parquet, write_npz, write_parquet
+from verifiers.empirical import check
+
+
+@pytest.fixture(scope="module")
+def model():
+    return certify.make_model("parking")
+
+
+@pytest.fixture(scope="module")
+def family(model):
+    return model.family()
+
+
+@pytest.fixture(scope="module")
+def oracle(model):
+    """Path-follower ("oracle") trajectories of tasks 0..9, 2 episodes each (all solve)."""
+    return rollout(model, ParkingPathFollower(model), range(10), episodes=2, seed=0)
+
+
+@pytest.fixture(scope="module")
+def cert(oracle, family):
+    c, log = train_certificate(oracle.select(oracle.task_index < 5), family, seed=0)
+    assert log.violations == 0
+    return c
+
+
+@dataclass
+class TableCertificate:
+    """A hand-made certificate: given values at every state of one trajectory set (for checker tests)."""
+
+    table: np.ndarray
+    family: object
+    rule: MarginRule = MarginRule()
+    kind: str = "table"
+
+    def check_input(self, ts):
+        assert ts.states.shape[0] == self.table.size
+
+    def values(self, ts, feed=None):
+        return self.table
+
+    def eps_of(self, task_index):
+        ti = np.asarray(task_index)
+        return self.rule.eps(ti, 80 + 10 * ti)
+
+    def bounds(self, task_index):
+        return None
+
+
+def theorem33_values(ts, strict: bool) -> np.ndarray:
+    """C(s_{i,j}, i) = x_{i+1} + (x_i - x_{i+1}) (l_i - j) / l_i (strict: (l_i - j + 1/2) / (l_i + 1))."""
+    rule = MarginRule()
+    out = []
+    for t in ts:
+        i, l_i = t.task_index, t.n_transitions
+        j = np.arange(l_i + 1)
+        v = (l_i - j + 0.5) / (l_i + 1) if strict else (l_i - j) / l_i
+        out.append(rule.level(i + 1) + rule.level_gap(i) * v)
+    return np.concatenate(out)
+
+
+def one_per_task(ts):
+    return ts.select(np.flatnonzero(np.r_[True, np.diff(ts.task_index) != 0]))
+
+
+def test_theorem_3_3_construction_has_no_violations(oracle, family):
+    ts = one_per_task(oracle)  # the sequence zeta_0, zeta_1, ... of the theorem
+    r = check(TableCertificate(theorem33_values(ts, strict=False), family), ts, family)
+    assert r.count(1) == 0 and r.count(2) == 0
+    # the literal construction meets condition 3 with equality: C(s_{i,l_i}, i) = x_{i+1} = C(s_{i+1,0}, i+1)
+    np.testing.assert_allclose(r.margin3, 0.0, atol=1e-15)
+    r = check(TableCertificate(theorem33_values(ts, strict=True), family), ts, family)
+    assert r.n_violations == 0 and r.count(1) == 0 and r.margin3.size == len(ts) - 1
+    assert r.min_margin > 0 and all(t.passed for t in r.tasks) and r.zero_violation_share == 1.0
+
+
+def make_set(family, trajs):
+    """A trajectory set of (states, task) pairs with recomputed goal masks (actions zero)."""
+    out = []
+    for states, i in trajs:
+        goal = family.task(i).goal.contains(states)
+        out.append(Trajectory(states=states, actions=np.zeros((len(states) - 1, 2)), task_index=i,
+                              solved=bool(goal[-1]), goal_mask=goal))
+    return TrajectorySet.from_trajectories(out, meta={"env": "parking", "env_id": "certify/Parking-v0"})
+
+
+def flagged_steps(r, k=0, condition=2):
+    cx = counterexamples(r)
+    sel = (cx.trajectory == k) & (cx.condition == condition)
+    return cx.t[sel].tolist()
+
+
+def test_oracle_test_trajectories_pass(cert, oracle, family):
+    r = check(cert, oracle.select(oracle.task_index >= 5), family)
+    assert r.n_violations == 0 and r.passed and r.solved.all()
+
+
+def test_planted_faults_are_caught_where_they_are(cert, oracle, family):
+    t = oracle[2 * 8]  # task 8, episode 0
+    s = t.states
+    base = check(cert, make_set(family, [(s, 8)]), family)
+    assert base.n_violations == 0
+    # a reversed trajectory: every checked transition goes up
+    rev = check(cert, make_set(family, [(s[::-1].copy(), 8)]), family)
+    assert rev.count(2) == int(rev.checked2.sum()) > 0.9 * len(s)
+    # an inserted loop: s_0..s_b, s_a..s_b, s_{b+1}..: only the jump back s_b -> s_a is flagged
+    a, b = 20, 40
+    loop = np.concatenate([s[:b + 1], s[a:b + 1], s[b + 1:]])
+    assert flagged_steps(check(cert, make_set(family, [(loop, 8)]), family)) == [b]
+    # a stall of repeated states: exactly the repeated transitions
+    j, k = 30, 4
+    stall = np.concatenate([s[:j + 1], np.repeat(s[j:j + 1], k, axis=0), s[j + 1:]])
+    assert flagged_steps(check(cert, make_set(family, [(stall, 8)]), family)) == list(range(j, j + k))
+
+
+def test_jump_across_a_task_boundary_is_caught(oracle, family):
+    ts = one_per_task(oracle)
+    table = theorem33_values(ts, strict=True)
+    so = ts.state_offsets
+    table = table.copy()
+    table[so[6]] = table[so[6] - 1] + 1e-3  # task 6 starts above where task 5 ended
+    r = check(TableCertificate(table, family), ts, family)
+    assert r.count(3) == 1 and r.count(2) == 0  # raising C at the first state only steepens its first step
+    rows = counterexamples(r)
+    c3 = rows.condition == 3
+    assert rows.task_index[c3].tolist() == [6] and rows.t[c3].tolist() == [0]
+    np.testing.assert_array_equal(rows.observations[c3][0], ts.states[so[6] - 1])
+    np.testing.assert_array_equal(rows.next_observations[c3][0], ts.states[so[6]])
+    assert [t.violations[3] for t in r.tasks if t.index == 6] == [1]
+
+
+def test_structured_certificate_has_conditions_1_and_3_by_construction(cert, oracle, family, model):
+    bad = rollout(model, RandomPolicy(2, seed=3), range(5, 10), episodes=2, seed=1)
+    r = check(cert, TrajectorySet.concatenate([oracle, bad]), family)
+    assert r.count(1) == 0 and r.count(3) == 0 and np.all(r.margin3 > 0)
+    assert r.count(2) > 0
+
+
+def test_goal_state_transitions_are_not_counted(cert, oracle, family):
+    t = oracle[2 * 6]
+    s = t.states
+    assert t.goal_mask[-1] and not t.goal_mask[:-1].any()
+    idle = np.concatenate([s, np.repeat(s[-1:], 6, axis=0)])  # stays in the goal, C constant there
+    r0 = check(cert, make_set(family, [(s, 6)]), family)
+    r1 = check(cert, make_set(family, [(idle, 6)]), family)
+    assert r1.n_violations == 0
+    assert int(r1.checked2.sum()) == int(r0.checked2.sum()) == len(s) - 2  # the step into the goal is excluded too
+    assert np.isnan(r1.margin2[~r1.checked2]).all()
+
+
+def test_per_task_counts_match_a_naive_loop(cert, oracle, family, model):
+    ts = TrajectorySet.concatenate([oracle, rollout(model, RandomPolicy(2, seed=9), range(3, 12), seed=2)])
+    r = check(cert, ts, family, threshold=5.0)
+    c = cert.values(ts)
+    for row in r.tasks:
+        v2 = n2 = 0
+        for k in np.flatnonzero(ts.task_index == row.index):
+            tr = ts[int(k)]
+            cc = c[ts.state_offsets[k]:ts.state_offsets[k + 1]]
+            for j in range(tr.n_transitions):
+                if not (tr.goal_mask[j] or tr.goal_mask[j + 1]):
+                    n2 += 1
+                    v2 += cc[j] - cc[j + 1] - cert.eps(row.index) <= 0
+        n3 = int(np.sum(ts.task_index == row.index)) if np.any(ts.task_index == row.index - 1) else 0
+        n3 = min(n3, int(np.sum(ts.task_index == row.index - 1))) if n3 else 0
+        assert row.violations[2] == v2 and row.transitions == n2 + n3
+        assert row.passed == (100 * v2 / max(n2 + n3, 1) <= 5.0)
+    assert r.n_violations == sum(t.violations[2] + t.violations[3] for t in r.tasks)
+
+
+def test_counterexample_rows_match_violations_one_to_one(cert, oracle, family, model, tmp_path):
+    bad = rollout(model, RandomPolicy(2, seed=4), range(5, 12), episodes=2, seed=5)
+    ts = TrajectorySet.concatenate([oracle.select(oracle.task_index >= 5), bad])
+    r = check(cert, ts, family)
+    cx = counterexamples(r, agent="random", certificate_sha256="f" * 64, env_id="certify/Parking-v0")
+    assert len(cx) == r.count(1) + r.count(2) + r.count(3) > 0
+    # one row per violating transition, same margins
+    want = sorted(zip(r.traj2[r.violated2].tolist(),
+                      (r.state2 - ts.state_offsets[r.traj2])[r.violated2].tolist(), strict=True))
+    assert sorted(zip(cx.trajectory[cx.condition == 2].tolist(), cx.t[cx.condition == 2].tolist(), strict=True)) == want
+    assert np.all(cx.margin <= 0)
+    np.testing.assert_allclose(cx.cert_value - cx.next_cert_value - cx.eps, cx.margin, atol=1e-15)
+    k, t = int(cx.trajectory[0]), int(cx.t[0])
+    np.testing.assert_array_equal(cx.observations[0], ts.states[ts.state_offsets[k] + t])
+    np.testing.assert_array_equal(cx.actions[0], ts.actions[ts.action_offsets[k] + t])
+    cols, meta = read_parquet(write_parquet(cx, tmp_path / "cx.parquet"))
+    assert meta["certificate_sha256"] == "f" * 64 and meta["env_id"] == "certify/Parking-v0"
+    for name in ("observations", "actions", "next_observations", "task_index", "episode", "t", "condition",
+                 "cert_value", "next_cert_value", "margin", "eps"):
+        np.testing.assert_array_equal(cols[name], getattr(cx, name))
+    assert set(cols["agent"]) == {"random"}
+    with np.load(write_npz(cx, tmp_path / "cx.npz")) as z:
+        np.testing.assert_array_equal(z["margin"], cx.margin)
+        assert json.loads(str(z["metadata"]))["env_id"] == "certify/Parking-v0"
+
+
+def test_cli_check_writes_report_counterexamples_and_plots(cert, oracle, model, tmp_path, capsys):
+    path = cert.save(tmp_path / "cert.pt")
+    runs = TrajectorySet.concatenate([oracle.select(oracle.task_index >= 5),
+                                      rollout(model, RandomPolicy(2, seed=1), range(5, 8), seed=1)])
+    runs.save(tmp_path / "runs.npz")
+    out = tmp_path / "res"
+    assert main(["check", "--trajectories", str(tmp_path / "runs.npz"), "--certificate", str(path),
+                 "--threshold", "5", "-o", str(out)]) == 0
+    assert "N_pi" in capsys.readouterr().out
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["certificate"]["sha256"] == certificate_sha256(path) and rep["threshold"] == 5.0
+    assert rep["certificate"]["kind"] == "structured-mlp"
+    assert set(rep["certificate"]["eps"]) == set(map(str, range(5, 10)))
+    row = rep["tasks"][0]
+    assert {"index", "split", "solved", "transitions", "violations", "violation_pct", "passed",
+            "min_margin"} <= set(row)
+    assert set(row["violations"]) == {"condition_1", "condition_2", "condition_3"}
+    assert {"tasks", "solved", "passed", "violations", "violation_pct"} <= set(rep["summary"])
+    cols, meta = read_parquet(out / "counterexamples.parquet")
+    summary = rep["summary"]
+    assert len(cols["margin"]) == summary["violations"] + summary["violations_by_condition"]["condition_1"]
+    for f in ("certificate_values.png", "certificate_values.svg", "training_loss.png", "training_loss.svg"):
+        assert (out / f).stat().st_size > 0
+    assert main(["check", "--trajectories", str(tmp_path / "runs.npz"), "--certificate", str(path),
+                 "--fail-over", "0", "-o", str(out)]) == 1
+    # bad input: one line, exit 2
+    TrajectorySet(states=np.zeros((3, 3)), actions=np.zeros((2, 2)), lengths=[3], task_index=[5], solved=[False],
+                  goal_mask=[False] * 3).save(tmp_path / "dim3.npz")
+    capsys.readouterr()
+    for argv, needle in [
+        (["check", "--trajectories", str(tmp_path / "dim3.npz"), "--certificate", str(path), "-o", str(tmp_path / "x")],
+         "dimension"),
+        (["check", "--trajectories", str(tmp_path / "runs.npz"), "--certificate", str(tmp_path / "no.pt"),
+          "-o", str(tmp_path / "x")], "no such certificate"),
+        (["check", "--trajectories", str(tmp_path / "runs.npz"), "--certificate", str(path), "--threshold", "120",
+          "-o", str(tmp_path / "x")], "--threshold"),
+    ]:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert needle in err and len(err.splitlines()) == 1, (argv, err)
+    assert not (tmp_path / "x").exists()
