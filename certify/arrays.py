@@ -85,15 +85,22 @@ def _torch() -> ArrayNamespace:
     )
 
 
+def _interval() -> ArrayNamespace:
+    from verifiers.intervals import interval_namespace  # lazy: verifiers depend on certify, not the reverse
+
+    return interval_namespace()
+
+
 _FACTORIES: dict[str, Callable[[], ArrayNamespace]] = {
     "numpy": _numpy,
     "casadi": _casadi,
     "torch": _torch,
+    "interval": _interval,
 }
 
 
 def namespace(name: str) -> ArrayNamespace:
-    """The namespace for ``name`` ("numpy", "casadi" or "torch"), imported lazily."""
+    """The namespace for ``name`` ("numpy", "casadi", "torch" or "interval": sound boxes), imported lazily."""
     try:
         factory = _FACTORIES[name]
     except KeyError:

@@ -1,0 +1,385 @@
+"""Sound bounds of feed-forward networks over input boxes: interval (IBP) and linear (CROWN-style).
+
+A network here is a stack of ``nn.Linear`` layers and elementwise activations
+(``nn.ReLU``, ``nn.Tanh``, ``nn.Sigmoid``, ``nn.Softplus``), plus the fixed
+``ElementwiseAffine`` of this module (input normalization, output scaling), given
+as an ``nn.Sequential`` (nested ones are flattened) or a list of layers. Inputs
+are batches of boxes ``low <= x <= high`` of shape (B, d); every bound is
+computed in float64 and is sound for the network evaluated in float64: each
+activation's relaxation and each final bound is widened outward by a small
+multiple of the float64 rounding error of the quantities involved.
+
+- ``interval_bounds``: interval bound propagation (IBP), cheap and loose.
+- ``linear_bounds``: CROWN-style backward linear relaxation. Every activation
+  z -> f(z) on its pre-activation interval [l, u] is enclosed between two parallel
+  lines of the chord's slope, k z + b_lo <= f(z) <= k z + b_hi, whose offsets are
+  the exact extremes of f(z) - k z over [l, u] (found at the endpoints and at the
+  points where f'(z) = k, known in closed form for every supported activation);
+  ReLU uses the usual chord above and the adaptive 0/1 slope below.
+  Pre-activation intervals come from the same backward pass on the prefix of the
+  network (intersected with IBP), so the result is the full CROWN bound. The
+  linear functions themselves (``LinearBounds``) are returned for callers that
+  combine them with other bounds before concretizing over the box.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Iterable, Sequence
+
+import torch
+from torch import nn
+
+EPS64 = float(torch.finfo(torch.float64).eps)
+ROUNDING = 64 * EPS64
+"""Relative outward widening applied to each relaxation offset and each final bound."""
+TINY = 1e-300
+
+
+class ElementwiseAffine(nn.Module):
+    """y = scale * x + shift, elementwise with fixed (non-trainable) scale and shift: normalizations and heads."""
+
+    def __init__(self, scale: torch.Tensor | Sequence[float] | float, shift: torch.Tensor | Sequence[float] | float):
+        super().__init__()
+        self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float64).reshape(-1))
+        self.register_buffer("shift", torch.as_tensor(shift, dtype=torch.float64).reshape(-1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.scale.to(x.dtype) + self.shift.to(x.dtype)
+
+
+# --- the internal form of a network: affine maps and elementwise activations -----------------------
+@dataclass(frozen=True)
+class AffineOp:
+    """x -> x W^T + b (float64)."""
+
+    weight: torch.Tensor  # (n_out, n_in)
+    bias: torch.Tensor  # (n_out,)
+
+
+@dataclass(frozen=True)
+class Activation:
+    """A monotone non-decreasing elementwise activation and what its relaxation needs.
+
+    Attributes:
+        name: for messages.
+        fn: the activation in float64.
+        derivative: f'.
+        critical: given slopes k (a tensor), the points z >= 0 where f'(z) = k (``symmetric``: also -z),
+            or None when f is ReLU (piecewise linear, handled by ``relu_relaxation``).
+        symmetric: whether f' is even, so -critical(k) are critical points too.
+        slack: an absolute error of torch's implementation beyond rounding (Softplus's linear threshold).
+        curvature: an upper bound of |f''|.
+    """
+
+    name: str
+    fn: Callable[[torch.Tensor], torch.Tensor]
+    derivative: Callable[[torch.Tensor], torch.Tensor]
+    critical: Callable[[torch.Tensor], torch.Tensor] | None
+    symmetric: bool = False
+    slack: float = 0.0
+    curvature: float = 1.0
+    """An upper bound of |f''| (widens the relaxation of very narrow intervals)."""
+
+
+@dataclass(frozen=True)
+class ActivationOp:
+    activation: Activation
+
+
+Op = AffineOp | ActivationOp
+
+
+def _tanh_critical(k: torch.Tensor) -> torch.Tensor:
+    # 1 - tanh(z)^2 = k  ->  z = atanh(sqrt(1 - k))
+    t = torch.sqrt(torch.clamp(1.0 - k, min=0.0, max=1.0))
+    return torch.atanh(torch.clamp(t, max=1.0 - EPS64))
+
+
+def _sigmoid_critical(k: torch.Tensor) -> torch.Tensor:
+    # s (1 - s) = k  ->  s = (1 + sqrt(1 - 4k)) / 2, z = logit(s)
+    s = 0.5 * (1.0 + torch.sqrt(torch.clamp(1.0 - 4.0 * k, min=0.0, max=1.0)))
+    s = torch.clamp(s, max=1.0 - EPS64)
+    return torch.log(s) - torch.log1p(-s)
+
+
+def _softplus_activation(beta: float, threshold: float) -> Activation:
+    def fn(z: torch.Tensor) -> torch.Tensor:
+        return nn.functional.softplus(z, beta=beta, threshold=threshold)
+
+    def derivative(z: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(beta * z)
+
+    def critical(k: torch.Tensor) -> torch.Tensor:
+        # sigmoid(beta z) = k  ->  z = logit(k) / beta
+        kk = torch.clamp(k, min=TINY, max=1.0 - EPS64)
+        return (torch.log(kk) - torch.log1p(-kk)) / beta
+
+    # torch switches to the identity where beta z > threshold: an error of at most log1p(exp(-threshold)) / beta
+    slack = float(torch.log1p(torch.exp(torch.tensor(-threshold, dtype=torch.float64)))) / beta
+    return Activation(f"Softplus(beta={beta})", fn, derivative, critical, symmetric=False, slack=slack,
+                      curvature=beta / 4.0)
+
+
+RELU = Activation("ReLU", torch.relu, lambda z: (z > 0).to(z.dtype), None)
+TANH = Activation("Tanh", torch.tanh, lambda z: 1.0 - torch.tanh(z) ** 2, _tanh_critical, symmetric=True,
+                  curvature=0.8)
+SIGMOID = Activation("Sigmoid", torch.sigmoid, lambda z: torch.sigmoid(z) * (1.0 - torch.sigmoid(z)),
+                     _sigmoid_critical, symmetric=True, curvature=0.1)
+
+
+def _linear_op(layer: nn.Linear) -> list[Op]:
+    w = layer.weight.detach().to(torch.float64)
+    b = layer.bias.detach().to(torch.float64) if layer.bias is not None else torch.zeros(w.shape[0], dtype=torch.float64)
+    return [AffineOp(w, b)]
+
+
+def _elementwise_affine_op(layer: ElementwiseAffine) -> list[Op]:
+    scale, shift = layer.scale.detach().to(torch.float64), layer.shift.detach().to(torch.float64)
+    n = max(scale.numel(), shift.numel())
+    return [AffineOp(torch.diag(scale.expand(n)), shift.expand(n).clone())]
+
+
+LAYER_CONVERTERS: dict[type, Callable[[nn.Module], list[Op]]] = {
+    nn.Linear: _linear_op,
+    ElementwiseAffine: _elementwise_affine_op,
+    nn.ReLU: lambda m: [ActivationOp(RELU)],
+    nn.Tanh: lambda m: [ActivationOp(TANH)],
+    nn.Sigmoid: lambda m: [ActivationOp(SIGMOID)],
+    nn.Softplus: lambda m: [ActivationOp(_softplus_activation(float(m.beta), float(m.threshold)))],
+    nn.Identity: lambda m: [],
+}
+"""How each supported layer type becomes internal ops; add a type here to support it."""
+
+
+def flatten_layers(network: nn.Module | Iterable[nn.Module]) -> list[nn.Module]:
+    """The layers of a (nested) ``nn.Sequential`` or list of layers, in order."""
+    if isinstance(network, nn.Sequential):
+        items: Iterable[nn.Module] = network.children()
+    elif isinstance(network, nn.Module):
+        return [network]
+    else:
+        items = network
+    out: list[nn.Module] = []
+    for layer in items:
+        out.extend(flatten_layers(layer) if isinstance(layer, nn.Sequential) else [layer])
+    return out
+
+
+def compile_network(network: nn.Module | Iterable[nn.Module]) -> list[Op]:
+    """The network as internal ops (weights copied to float64); raises TypeError for unsupported layers."""
+    ops: list[Op] = []
+    for layer in flatten_layers(network):
+        converter = LAYER_CONVERTERS.get(type(layer))
+        if converter is None:
+            supported = ", ".join(sorted(t.__name__ for t in LAYER_CONVERTERS))
+            raise TypeError(f"bound propagation does not support the layer {type(layer).__name__}; "
+                            f"supported: {supported}")
+        ops.extend(converter(layer))
+    return ops
+
+
+def evaluate(ops: Sequence[Op], x: torch.Tensor) -> torch.Tensor:
+    """The compiled network at points x (..., d), float64."""
+    x = x.to(torch.float64)
+    for op in ops:
+        x = x @ op.weight.T + op.bias if isinstance(op, AffineOp) else op.activation.fn(x)
+    return x
+
+
+def _as_ops(network: nn.Module | Iterable[nn.Module] | Sequence[Op]) -> list[Op]:
+    if isinstance(network, (list, tuple)) and all(isinstance(o, (AffineOp, ActivationOp)) for o in network):
+        return list(network)
+    return compile_network(network)
+
+
+def _boxes(low: torch.Tensor, high: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    low = torch.as_tensor(low, dtype=torch.float64)
+    high = torch.as_tensor(high, dtype=torch.float64)
+    if low.shape != high.shape:
+        raise ValueError(f"low and high differ in shape: {tuple(low.shape)} vs {tuple(high.shape)}")
+    if low.ndim == 1:
+        low, high = low[None], high[None]
+    if not bool(torch.all(low <= high)):
+        raise ValueError("every box needs low <= high")
+    return low, high
+
+
+def _widen(lo: torch.Tensor, hi: torch.Tensor, magnitude: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    pad = ROUNDING * magnitude + TINY
+    return lo - pad, hi + pad
+
+
+# --- interval bound propagation -----------------------------------------------------------------
+def _ibp_affine(op: AffineOp, lo: torch.Tensor, hi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    c, r = (lo + hi) / 2, (hi - lo) / 2
+    mid = c @ op.weight.T + op.bias
+    rad = r @ op.weight.abs().T
+    mag = c.abs() @ op.weight.abs().T + op.bias.abs() + rad
+    return _widen(mid - rad, mid + rad, mag)
+
+
+def _ibp_activation(act: Activation, lo: torch.Tensor, hi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    flo, fhi = act.fn(lo), act.fn(hi)
+    return _widen(flo - act.slack, fhi + act.slack, torch.maximum(flo.abs(), fhi.abs()))
+
+
+def interval_bounds(network, low: torch.Tensor, high: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """IBP bounds (B, n_out) of the network's outputs over each box [low, high] (B, d)."""
+    lo, hi = _boxes(low, high)
+    for op in _as_ops(network):
+        if isinstance(op, AffineOp):
+            lo, hi = _ibp_affine(op, lo, hi)
+        else:
+            lo, hi = _ibp_activation(op.activation, lo, hi)
+    return lo, hi
+
+
+# --- linear relaxations of activations ---------------------------------------------------------------
+@dataclass(frozen=True)
+class Relaxation:
+    """slope_lo z + off_lo <= f(z) <= slope_hi z + off_hi for z in [l, u], elementwise (B, n)."""
+
+    slope_lo: torch.Tensor
+    off_lo: torch.Tensor
+    slope_hi: torch.Tensor
+    off_hi: torch.Tensor
+
+
+def relu_relaxation(lo: torch.Tensor, hi: torch.Tensor) -> Relaxation:
+    """The triangle relaxation: chord above, slope 0 or 1 below (whichever leaves less area)."""
+    active, dead = lo >= 0, hi <= 0
+    width = torch.clamp(hi - lo, min=TINY)
+    chord = torch.where(active, torch.ones_like(lo), torch.where(dead, torch.zeros_like(lo), hi / width))
+    chord_off = torch.where(active | dead, torch.zeros_like(lo), -chord * lo)
+    lower = torch.where(active | (~dead & (hi >= -lo)), torch.ones_like(lo), torch.zeros_like(lo))
+    pad = ROUNDING * (chord_off.abs() + chord.abs() * torch.maximum(lo.abs(), hi.abs())) + TINY
+    return Relaxation(lower, torch.zeros_like(lo) - TINY, chord, chord_off + pad)
+
+
+def parallel_relaxation(act: Activation, lo: torch.Tensor, hi: torch.Tensor) -> Relaxation:
+    """Two lines of the chord's slope enclosing f on [lo, hi], offsets exact up to rounding."""
+    if act.critical is None:
+        return relu_relaxation(lo, hi)
+    width = hi - lo
+    flo, fhi = act.fn(lo), act.fn(hi)
+    narrow = width <= 1e-9 * (1.0 + torch.maximum(lo.abs(), hi.abs()))
+    chord = (fhi - flo) / torch.where(narrow, torch.ones_like(width), width)
+    k = torch.where(narrow, act.derivative((lo + hi) / 2), torch.clamp(chord, min=0.0))
+    z = act.critical(k)
+    candidates = [lo, hi, torch.clamp(z, lo, hi)]
+    if act.symmetric:
+        candidates.append(torch.clamp(-z, lo, hi))
+    pts = torch.stack(candidates)
+    g = act.fn(pts) - k * pts
+    off_lo, off_hi = g.min(dim=0).values, g.max(dim=0).values
+    # the extremes of g may sit at a critical point computed with rounding error, where g is flat
+    # to second order; and in narrow intervals the slope is a derivative, not the chord: widen by
+    # curvature * width^2 plus rounding.
+    scale = torch.maximum(flo.abs(), fhi.abs()) + k * torch.maximum(lo.abs(), hi.abs())
+    pad = ROUNDING * scale + act.slack + TINY + torch.where(narrow, act.curvature * width**2, 1e3 * EPS64 * width)
+    return Relaxation(k, off_lo - pad, k, off_hi + pad)
+
+
+# --- CROWN -------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LinearBounds:
+    """For every box b: A_lo[b] x + c_lo[b] <= net(x) <= A_hi[b] x + c_hi[b] for x in box b.
+
+    Shapes: A (B, m, d), c (B, m); ``slack`` (B, m) is the rounding allowance added on concretizing.
+    """
+
+    a_lo: torch.Tensor
+    c_lo: torch.Tensor
+    a_hi: torch.Tensor
+    c_hi: torch.Tensor
+    slack: torch.Tensor
+
+    def concretize(self, low: torch.Tensor, high: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The lowest lower and highest upper value of the two linear functions over each box (B, m)."""
+        low, high = _boxes(low, high)
+        c, r = ((low + high) / 2)[:, :, None], ((high - low) / 2)[:, :, None]
+        lo = (self.a_lo @ c).squeeze(-1) - (self.a_lo.abs() @ r).squeeze(-1) + self.c_lo
+        hi = (self.a_hi @ c).squeeze(-1) + (self.a_hi.abs() @ r).squeeze(-1) + self.c_hi
+        mag = torch.maximum((self.a_lo.abs() @ (c.abs() + r)).squeeze(-1), (self.a_hi.abs() @ (c.abs() + r)).squeeze(-1))
+        pad = ROUNDING * (mag + self.c_lo.abs() + self.c_hi.abs()) + self.slack + TINY
+        return lo - pad, hi + pad
+
+
+def _backward(ops: Sequence[Op], relaxations: Sequence[Relaxation | None], batch: int) -> LinearBounds:
+    """Linear bounds of the outputs of ``ops`` in terms of its input, given each activation's relaxation."""
+    last = next(op for op in reversed(ops) if isinstance(op, AffineOp)) if ops else None
+    n_out = last.weight.shape[0] if last is not None else None
+    if n_out is None:
+        raise ValueError("a network needs at least one affine layer")
+    eye = torch.eye(n_out, dtype=torch.float64).expand(batch, n_out, n_out)
+    a_lo, a_hi = eye, eye
+    c_lo = torch.zeros(batch, n_out, dtype=torch.float64)
+    c_hi = torch.zeros_like(c_lo)
+    mag = torch.zeros_like(c_lo)
+    for op, rel in zip(reversed(ops), reversed(relaxations)):
+        if isinstance(op, AffineOp):
+            c_lo = c_lo + a_lo @ op.bias
+            c_hi = c_hi + a_hi @ op.bias
+            mag = mag + torch.maximum(a_lo.abs() @ op.bias.abs(), a_hi.abs() @ op.bias.abs())
+            a_lo, a_hi = a_lo @ op.weight, a_hi @ op.weight
+        else:
+            assert rel is not None
+            pos_lo, neg_lo = a_lo.clamp(min=0), a_lo.clamp(max=0)
+            pos_hi, neg_hi = a_hi.clamp(min=0), a_hi.clamp(max=0)
+            sl, ol, sh, oh = (t[:, None, :] for t in (rel.slope_lo, rel.off_lo, rel.slope_hi, rel.off_hi))
+            c_lo = c_lo + (pos_lo * ol + neg_lo * oh).sum(-1)
+            c_hi = c_hi + (pos_hi * oh + neg_hi * ol).sum(-1)
+            mag = mag + torch.maximum((a_lo.abs() * torch.maximum(ol.abs(), oh.abs())).sum(-1),
+                                      (a_hi.abs() * torch.maximum(ol.abs(), oh.abs())).sum(-1))
+            a_lo = pos_lo * sl + neg_lo * sh
+            a_hi = pos_hi * sh + neg_hi * sl
+    return LinearBounds(a_lo, c_lo, a_hi, c_hi, ROUNDING * mag)
+
+
+def linear_bounds(network, low: torch.Tensor, high: torch.Tensor,
+                  intermediate: str = "crown") -> tuple[LinearBounds, tuple[torch.Tensor, torch.Tensor]]:
+    """CROWN: linear bounds of the outputs over each box, and their concretization (lower, upper) (B, n_out).
+
+    ``intermediate``: how pre-activation intervals are found, "crown" (a backward pass per
+    activation layer, intersected with IBP; tighter) or "ibp" (CROWN-IBP; cheaper).
+    """
+    if intermediate not in ("crown", "ibp"):
+        raise ValueError(f"intermediate must be 'crown' or 'ibp', got {intermediate!r}")
+    ops = _as_ops(network)
+    low, high = _boxes(low, high)
+    batch = low.shape[0]
+    relaxations: list[Relaxation | None] = []
+    ibp_lo, ibp_hi = low, high
+    for j, op in enumerate(ops):
+        if isinstance(op, AffineOp):
+            ibp_lo, ibp_hi = _ibp_affine(op, ibp_lo, ibp_hi)
+            relaxations.append(None)
+            continue
+        pre_lo, pre_hi = ibp_lo, ibp_hi
+        if intermediate == "crown":
+            lo, hi = _backward(ops[:j], relaxations, batch).concretize(low, high)
+            pre_lo, pre_hi = torch.maximum(pre_lo, lo), torch.minimum(pre_hi, hi)
+        relaxations.append(parallel_relaxation(op.activation, pre_lo, pre_hi))
+        ibp_lo, ibp_hi = _ibp_activation(op.activation, pre_lo, pre_hi)
+    lb = _backward(ops, relaxations, batch)
+    lo, hi = lb.concretize(low, high)
+    if isinstance(ops[-1], ActivationOp):  # a final activation: its relaxation is applied, IBP may still be tighter
+        lo, hi = torch.maximum(lo, ibp_lo), torch.minimum(hi, ibp_hi)
+    return lb, (lo, hi)
+
+
+def crown_bounds(network, low: torch.Tensor, high: torch.Tensor,
+                 intermediate: str = "crown") -> tuple[torch.Tensor, torch.Tensor]:
+    """CROWN bounds (B, n_out) of the network's outputs over each box, intersected with IBP."""
+    _, (lo, hi) = linear_bounds(network, low, high, intermediate)
+    ilo, ihi = interval_bounds(network, low, high)
+    return torch.maximum(lo, ilo), torch.minimum(hi, ihi)
+
+
+BOUND_METHODS: dict[str, Callable[..., tuple[torch.Tensor, torch.Tensor]]] = {
+    "ibp": interval_bounds,
+    "crown": crown_bounds,
+    "crown-ibp": lambda net, low, high: crown_bounds(net, low, high, intermediate="ibp"),
+}
+"""Bound methods by name (the CLI's ``--bounds``)."""

@@ -1,0 +1,343 @@
+"""The Definition 3.2 conditions as ``BoxProperty`` objects over boxes of states.
+
+The certificate is seen through a small protocol, ``BoundableCertificate``:
+``layers(i)`` is C(., i) as a feed-forward stack over *raw states* (input
+normalization as an affine layer first, the parameterization's output transform
+last, all of them layers ``verifiers.bounds`` can bound), and ``eps(i)`` the
+margin. ``LayeredCertificate`` implements it from two callables; the adapter for
+the project's MLP certificates (``certify.certificates.Certificate``) is
+``from_certificate``.
+
+What chooses the action (``ActionSource``): ``FixedAction`` (a trajectory's or a
+planner's recorded action) or ``NetworkPolicy`` (a torch MLP of the state, e.g.
+an SB3 policy rebuilt as a torch module; bounded with CROWN). The environment
+step is the model's one dynamics definition, evaluated in the "interval"
+namespace for bounds and in numpy for re-checking witnesses.
+
+Conditions (each a function g that must be >= 0, or > 0, on the box):
+
+- condition 1, ``nonnegativity``: g(s) = C(s, i), proved when g >= 0;
+- condition 2, ``decrease``: g(s) = C(s, i) - C(f(s, pi(s)), i) - eps_i, proved
+  when g > 0 (a margin <= 0 is a violation); only states s outside G_i whose
+  successor is outside G_i are constrained: a box inside G_i, or whose
+  successor box is inside G_i, is vacuous, and a witness must have s and f(s)
+  outside G_i;
+- condition 3, ``boundary``: over pairs (s, t) of a box of task i's last states
+  and a box of task i+1's first states, g(s, t) = C(s, i) - C(t, i + 1) > 0.
+
+Condition 2's lower bound over a box S: min_S C(., i) - max_{S'} C(., i) - eps_i,
+with S' the interval successor box (bounds of C by the chosen ``BOUND_METHODS``
+entry). It ignores that s and f(s) are close; branch and bound makes it tight
+as boxes shrink (the loss is about Lipschitz(C) x (width(S) + width(S'))).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from verifiers.bounds import BOUND_METHODS, ElementwiseAffine, compile_network, evaluate
+from verifiers.intervals import Interval, successor_box
+from verifiers.regions import BoxProperty
+
+
+class BoundableCertificate(Protocol):
+    """A certificate region verification can bound."""
+
+    def layers(self, i: int) -> list[nn.Module]:
+        """C(., i) as a feed-forward stack of boundable layers over raw states: (n, d) -> (n, 1)."""
+
+    def eps(self, i: int) -> float:
+        """eps_i."""
+
+
+@dataclass
+class LayeredCertificate:
+    """A ``BoundableCertificate`` from ``layers_for_task(i)`` and ``eps_for_task(i)`` (compiled once per task)."""
+
+    layers_for_task: Callable[[int], Sequence[nn.Module]]
+    eps_for_task: Callable[[int], float]
+    reference: Callable[[np.ndarray, int], np.ndarray] | None = None
+    """C(s, i) through the real input map (float64 numpy), used by ``values``; default: the layers."""
+    _compiled: dict = field(default_factory=dict, repr=False)
+
+    def layers(self, i: int) -> list[nn.Module]:
+        return list(self.layers_for_task(int(i)))
+
+    def eps(self, i: int) -> float:
+        return float(self.eps_for_task(int(i)))
+
+    def ops(self, i: int) -> list:
+        if i not in self._compiled:
+            self._compiled[i] = compile_network(self.layers(i))
+        return self._compiled[i]
+
+    def torch_values(self, states: torch.Tensor, i: int) -> torch.Tensor:
+        """C(s, i) in float64 torch (differentiable in the states): (n, d) -> (n,)."""
+        return evaluate(self.ops(i), states)[..., 0]
+
+    def values(self, states: np.ndarray, i: int) -> np.ndarray:
+        """C(s, i) in float64 for numpy states (n, d) -> (n,): what witnesses are re-checked with."""
+        if self.reference is not None:
+            return np.asarray(self.reference(np.asarray(states, dtype=np.float64), int(i)), dtype=np.float64)
+        with torch.no_grad():
+            return self.torch_values(torch.as_tensor(np.asarray(states, dtype=np.float64)), i).numpy()
+
+
+def _compiled(cert: BoundableCertificate | LayeredCertificate, i: int) -> LayeredCertificate:
+    if isinstance(cert, LayeredCertificate):
+        return cert
+    return LayeredCertificate(cert.layers, cert.eps)
+
+
+# --- what chooses the action ----------------------------------------------------------------------
+class ActionSource(Protocol):
+    name: str
+
+    def action_box(self, low: torch.Tensor, high: torch.Tensor) -> Interval:
+        """A box (B, m) containing the action at every state of each state box (B, d)."""
+
+    def torch_actions(self, states: torch.Tensor) -> torch.Tensor:
+        """Actions at states (n, d) -> (n, m), float64 torch."""
+
+    def numpy_actions(self, states: np.ndarray) -> np.ndarray:
+        """Actions at states (n, d) -> (n, m), float64 numpy (used to re-check witnesses)."""
+
+
+@dataclass(frozen=True)
+class FixedAction:
+    """The same action at every state (a trajectory's recorded action, a planner's open-loop control)."""
+
+    action: tuple[float, ...]
+    name: str = "fixed"
+
+    def _t(self) -> torch.Tensor:
+        return torch.tensor(self.action, dtype=torch.float64)
+
+    def action_box(self, low: torch.Tensor, high: torch.Tensor) -> Interval:
+        a = self._t().expand(low.shape[0], -1)
+        return Interval(a, a)
+
+    def torch_actions(self, states: torch.Tensor) -> torch.Tensor:
+        return self._t().expand(states.shape[0], -1)
+
+    def numpy_actions(self, states: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(np.asarray(self.action, dtype=np.float64), (np.shape(states)[0], len(self.action)))
+
+
+@dataclass
+class NetworkPolicy:
+    """A policy pi(s) given as a feed-forward torch network of the state (boundable layers only)."""
+
+    network: nn.Module | Sequence[nn.Module]
+    bounds: str = "crown"
+    name: str = "policy"
+    _ops: list = field(default_factory=list, repr=False)
+
+    def __post_init__(self) -> None:
+        self._ops = compile_network(self.network)
+
+    def action_box(self, low: torch.Tensor, high: torch.Tensor) -> Interval:
+        lo, hi = BOUND_METHODS[self.bounds](self._ops, low, high)
+        return Interval(lo, hi)
+
+    def torch_actions(self, states: torch.Tensor) -> torch.Tensor:
+        return evaluate(self._ops, states)
+
+    def numpy_actions(self, states: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return evaluate(self._ops, torch.as_tensor(np.asarray(states, dtype=np.float64))).numpy()
+
+
+# --- goal sets over boxes ---------------------------------------------------------------------------
+def box_inside_goal(goal: Any, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+    """Whether each box (B, d) lies inside a ``BoxRegion`` goal (angular coordinates modulo 2 pi)."""
+    c = torch.as_tensor(goal.center, dtype=torch.float64)
+    h = torch.as_tensor(goal.half_width, dtype=torch.float64)
+    shift = torch.zeros_like(low)
+    for k in getattr(goal, "angular", ()):
+        shift[:, k] = 2 * np.pi * torch.round(((low[:, k] + high[:, k]) / 2 - c[k]) / (2 * np.pi))
+    return torch.all((low - shift >= c - h) & (high - shift <= c + h), dim=-1)
+
+
+def _goal_contains(goal: Any, states: np.ndarray) -> np.ndarray:
+    return np.zeros(len(states), dtype=bool) if goal is None else np.asarray(goal.contains(states), dtype=bool)
+
+
+# --- the conditions -----------------------------------------------------------------------------------
+def nonnegativity(cert: BoundableCertificate, i: int, bounds: str = "crown") -> BoxProperty:
+    """Condition 1: C(s, i) >= 0 on the box."""
+    c = _compiled(cert, i)
+    ops = c.ops(i)
+    return BoxProperty(
+        lower_bound=lambda lo, hi: BOUND_METHODS[bounds](ops, lo, hi)[0][:, 0],
+        surrogate=lambda x: c.torch_values(x, i),
+        check=lambda s: c.values(s, i),
+        strict=False, name=f"condition 1 (task {i})")
+
+
+@dataclass(frozen=True)
+class DecreaseCondition:
+    """Condition 2 on boxes of task i: g(s) = C(s, i) - C(f(s, pi(s)), i) - eps_i > 0 (see the module docstring)."""
+
+    cert: LayeredCertificate
+    task: int
+    model: Any
+    """An ``EnvModel``: ``step(state, action, xp)`` is the one dynamics definition."""
+    policy: ActionSource
+    goal: Any = None
+    """The task's goal region G_i (a ``BoxRegion``), or None to constrain every state."""
+    bounds: str = "crown"
+
+    @property
+    def eps(self) -> float:
+        return self.cert.eps(self.task)
+
+    def successor(self, low: torch.Tensor, high: torch.Tensor) -> Interval:
+        return successor_box(self.model.step, Interval(low, high), self.policy.action_box(low, high))
+
+    def lower_bound(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+        ops = self.cert.ops(self.task)
+        bound = BOUND_METHODS[self.bounds]
+        c_lo = bound(ops, low, high)[0][:, 0]
+        nxt = self.successor(low, high)
+        finite = torch.isfinite(nxt.lo).all(-1) & torch.isfinite(nxt.hi).all(-1)
+        n_lo = torch.where(finite[:, None], nxt.lo, low)
+        n_hi = torch.where(finite[:, None], nxt.hi, high)
+        c_hi = bound(ops, n_lo, n_hi)[1][:, 0]
+        return torch.where(finite, c_lo - c_hi - self.eps, torch.full_like(c_lo, -float("inf")))
+
+    def vacuous(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+        if self.goal is None:
+            return torch.zeros(low.shape[0], dtype=torch.bool)
+        nxt = self.successor(low, high)
+        return box_inside_goal(self.goal, low, high) | box_inside_goal(self.goal, nxt.lo, nxt.hi)
+
+    def surrogate(self, states: torch.Tensor) -> torch.Tensor:
+        a = self.policy.torch_actions(states)
+        nxt = self.model.step(states, a, xp=_torch_namespace())
+        return self.cert.torch_values(states, self.task) - self.cert.torch_values(nxt, self.task) - self.eps
+
+    def check(self, states: np.ndarray) -> np.ndarray:
+        """g in float64 through the model's numpy step; NaN where s or f(s) lies in G_i."""
+        s = np.asarray(states, dtype=np.float64)
+        nxt = self.model.step(s, self.model.clip_action(self.policy.numpy_actions(s)))
+        g = self.cert.values(s, self.task) - self.cert.values(nxt, self.task) - self.eps
+        inside = _goal_contains(self.goal, s) | _goal_contains(self.goal, nxt)
+        return np.where(inside, np.nan, g)
+
+    def property(self) -> BoxProperty:
+        return BoxProperty(self.lower_bound, self.surrogate, self.check, strict=True,
+                           vacuous=self.vacuous if self.goal is not None else None,
+                           name=f"condition 2 (task {self.task}, action: {self.policy.name})")
+
+
+def _torch_namespace():
+    from certify.arrays import namespace
+
+    return namespace("torch")
+
+
+def decrease(cert: BoundableCertificate, i: int, model: Any, policy: ActionSource, goal: Any = None,
+             bounds: str = "crown") -> BoxProperty:
+    """Condition 2 of task i as a ``BoxProperty`` (see ``DecreaseCondition``)."""
+    return DecreaseCondition(_compiled(cert, i), int(i), model, policy, goal, bounds).property()
+
+
+def boundary(cert: BoundableCertificate, i: int, state_dim: int, bounds: str = "crown") -> BoxProperty:
+    """Condition 3 over boxes of pairs x = (s, t), s a last state of task i, t a first state of task i + 1."""
+    c = _compiled(cert, i)
+    d = int(state_dim)
+    bound = BOUND_METHODS[bounds]
+
+    def lower(lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
+        return bound(c.ops(i), lo[:, :d], hi[:, :d])[0][:, 0] - bound(c.ops(i + 1), lo[:, d:], hi[:, d:])[1][:, 0]
+
+    return BoxProperty(
+        lower_bound=lower,
+        surrogate=lambda x: c.torch_values(x[:, :d], i) - c.torch_values(x[:, d:], i + 1),
+        check=lambda x: c.values(np.asarray(x)[:, :d], i) - c.values(np.asarray(x)[:, d:], i + 1),
+        strict=True, name=f"condition 3 (tasks {i} -> {i + 1})")
+
+
+# --- the project's certificates ------------------------------------------------------------------------
+def affine_layer(fn: Callable[[np.ndarray], np.ndarray], dim: int, probe: float = 0.5) -> nn.Linear:
+    """An ``nn.Linear`` (float64) equal to the map ``fn`` (n, dim) -> (n, k), read off at 0 and probe * e_j.
+
+    ``fn`` must be affine where it is used (task-relative coordinates with an angle wrap
+    are affine on any box that stays within one branch of the wrap; the region checks
+    this on its corners, see ``check_affine``).
+    """
+    pts = np.vstack([np.zeros(dim), probe * np.eye(dim)])
+    out = np.asarray(fn(pts), dtype=np.float64)
+    bias = out[0]
+    weight = (out[1:] - bias).T / probe
+    layer = nn.Linear(dim, out.shape[1]).double()
+    with torch.no_grad():
+        layer.weight.copy_(torch.as_tensor(weight))
+        layer.bias.copy_(torch.as_tensor(bias))
+    layer.requires_grad_(False)
+    return layer
+
+
+def check_affine(fn: Callable[[np.ndarray], np.ndarray], layer: nn.Linear, low: np.ndarray, high: np.ndarray,
+                 tol: float = 1e-9) -> bool:
+    """Whether ``fn`` equals ``layer`` at every corner of the box [low, high] (up to ``tol``)."""
+    low, high = np.asarray(low, float), np.asarray(high, float)
+    d = low.size
+    corners = np.array([[high[k] if (m >> k) & 1 else low[k] for k in range(d)] for m in range(2**d)])
+    with torch.no_grad():
+        lin = layer(torch.as_tensor(corners)).numpy()
+    ref = np.asarray(fn(corners), dtype=np.float64)
+    return bool(np.all(np.abs(ref - lin) <= tol * (1.0 + np.abs(ref))))
+
+
+def from_certificate(cert: Any) -> LayeredCertificate:
+    """Adapter: a ``certify.certificates.Certificate`` with an MLP network as a ``LayeredCertificate``.
+
+    C(., i) = head(body(normalize(relative(s, i)))): the input map (task-relative
+    coordinates, the task index feature, z-scoring) read off as an affine layer in
+    float64, the MLP's ``body``, and the parameterization's head: for ``structured``
+    Sigmoid then ElementwiseAffine(gap (1 - 2 delta), x_{i+1} + gap delta); for ``paper``
+    Softplus. An LSTM certificate's value depends on the history: region verification
+    does not apply to it (ValueError).
+    """
+    from certify.certificates.features import raw_features
+
+    if getattr(cert.network, "sequential", False) or not hasattr(cert.network, "body"):
+        raise ValueError(f"region verification covers MLP certificates only (a {cert.kind} certificate's value "
+                         "depends on the states before it in its sequence)")
+    features, family = cert.features, cert.family
+    mean, scale = np.asarray(features.mean), np.asarray(features.scale)
+
+    def input_map(i: int) -> Callable[[np.ndarray], np.ndarray]:
+        def fn(states: np.ndarray) -> np.ndarray:
+            raw = raw_features(states, np.full(len(states), i, dtype=np.int64), family,
+                               features.use_relative, features.use_index)
+            return (raw - mean) / scale
+        return fn
+
+    def head(i: int) -> list[nn.Module]:
+        if cert.param == "structured":
+            from certify.certificates.models import DELTA
+
+            low = 1.0 / (2.0 + i)
+            gap = 1.0 / ((1.0 + i) * (2.0 + i))
+            return [nn.Sigmoid(), ElementwiseAffine([gap * (1.0 - 2.0 * DELTA)], [low + gap * DELTA])]
+        if cert.param == "paper":
+            return [nn.Softplus()]
+        raise ValueError(f"no bound head for the certificate parameterization {cert.param!r}")
+
+    def layers(i: int) -> list[nn.Module]:
+        return [affine_layer(input_map(i), features.state_dim), *cert.network.body, *head(i)]
+
+    def reference(states: np.ndarray, i: int) -> np.ndarray:
+        ops = compile_network([*cert.network.body, *head(i)])
+        with torch.no_grad():
+            return evaluate(ops, torch.as_tensor(input_map(i)(states)))[:, 0].numpy()
+
+    return LayeredCertificate(layers, cert.eps, reference)
