@@ -163,3 +163,51 @@ def test_parking_interval_successors_contain_every_sampled_successor(parking):
     assert np.all(nxt >= box.lo.numpy()[:, None]) and np.all(nxt <= box.hi.numpy()[:, None])
     # and the box is not vacuous: its width is close to the sampled spread
     assert float((box.hi - box.lo).mean()) < 1.2 * float((nxt.max(1) - nxt.min(1)).mean()) + 0.1
+
+
+# --- affine arithmetic -------------------------------------------------------------------------------
+from verifiers import affine_forms as af  # noqa: E402
+
+
+def _forms_contain(form, eps_samples, values):
+    """values (B, n) at symbols eps (B, n, k) lie within c + g . eps +- err."""
+    lin = form.centre[:, None] + torch.einsum("bk,bnk->bn", form.gens, eps_samples)
+    return torch.all((values >= lin - form.err[:, None]) & (values <= lin + form.err[:, None]))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), scale=st.sampled_from([1e-6, 0.05, 1.0, 5.0]))
+def test_affine_functions_contain_the_function_at_every_symbol(seed, scale):
+    g = torch.Generator().manual_seed(seed)
+    mid = 3 * torch.randn(32, 1, generator=g, dtype=torch.float64)
+    rad = scale * torch.rand(32, 1, generator=g, dtype=torch.float64)
+    x = af.unstack(af.from_box(mid - rad, mid + rad))[0]
+    e = 2 * torch.rand(32, 200, 1, generator=g, dtype=torch.float64) - 1
+    xs = (mid + rad * e[..., 0])
+    cases = {
+        "sin": (af.sin(x), torch.sin(xs)), "cos": (af.cos(x), torch.cos(xs)),
+        "arctan": (af.arctan(x), torch.atan(xs)), "abs": (af.abs_(x), xs.abs()),
+        "clip": (af.clip(x, -1.0, 0.5), xs.clamp(-1.0, 0.5)),
+        "sqrt": (af.sqrt(x * x + 0.1), torch.sqrt(xs * xs + 0.1)),
+        "square": (x * x, xs * xs), "affine": (2.0 * x - x / 4.0 + 1.0, 2 * xs - xs / 4 + 1),
+        "tan": (af.tan(x * 0.2), torch.tan(xs * 0.2)),
+    }
+    for name, (form, ys) in cases.items():
+        finite = torch.isfinite(form.err)
+        assert _forms_contain(af.AffineForm(form.centre[finite], form.gens[finite], form.err[finite]),
+                              e[finite], ys[finite]), name
+
+
+def test_parking_affine_successors_contain_the_successor_at_every_symbol(parking):
+    rng = np.random.default_rng(1)
+    n = 200
+    centre = rng.normal(size=(n, 4)) * np.array([10, 3, 3, 3])
+    radius = rng.uniform(0, 1, size=(n, 4)) * np.array([1, 1, 4, 2])
+    low, high = torch.tensor(centre - radius), torch.tensor(centre + radius)
+    action = rng.uniform(-1.5, 1.5, size=(n, 2))
+    forms = parking.step(af.from_box(low, high), af.constant_forms(torch.tensor(action), 4), xp=af.affine_namespace())
+    e = rng.uniform(-1, 1, size=(n, 300, 4))
+    nxt = parking.step(centre[:, None] + radius[:, None] * e, action[:, None])
+    lin = forms.centre.numpy()[:, None] + np.einsum("bdk,bnk->bnd", forms.gens.numpy(), e)
+    err = forms.err.numpy()[:, None]
+    assert np.all(np.abs(nxt - lin) <= err)

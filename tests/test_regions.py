@@ -138,7 +138,7 @@ def forward_progress() -> list[nn.Module]:
     return [_linear([[-1.0, 0.0, 0.0, 0.0]], [100.0])]
 
 
-BOX = ([-10.0, 2.0, -0.1, 1.0], [-9.95, 3.0, 0.1, 2.0])  # heading along +x at 1..2 m/s
+BOX = ([-10.0, 2.0, -0.1, 1.0], [-9.0, 3.0, 0.1, 2.0])  # heading along +x at 1..2 m/s
 
 
 @pytest.mark.parametrize("eps,expected", [(0.05, Status.VERIFIED), (0.3, Status.FALSIFIED)])
@@ -159,3 +159,24 @@ def test_parking_forward_progress_with_an_mlp_policy(parking):
     cert = LayeredCertificate(lambda i: forward_progress(), lambda i: 0.05)
     prop = decrease(cert, 0, parking, NetworkPolicy(policy), parking.family().task(0).goal)
     assert verify_box(prop, *BOX, SearchSettings(timeout_s=30)).status is Status.VERIFIED
+
+
+@pytest.mark.parametrize("coupling", ["interval", "affine"])
+def test_condition_2_lower_bounds_never_exceed_sampled_values(parking, coupling):
+    """End to end: random tanh certificate and policy on Car-Parking boxes; the bound is below every sample."""
+    torch.manual_seed(1)
+    net = [ElementwiseAffine([1 / 12, 1 / 2.5, 1.0, 1 / 5], [0.0, 0.0, 0.0, 0.0]),
+           nn.Linear(4, 16), nn.Tanh(), nn.Linear(16, 16), nn.Tanh(), nn.Linear(16, 1), nn.Sigmoid()]
+    net = [m.double() for m in net]
+    policy = nn.Sequential(nn.Linear(4, 8), nn.Tanh(), nn.Linear(8, 2)).double()
+    cert = LayeredCertificate(lambda i: net, lambda i: 1e-3)
+    prop = decrease(cert, 0, parking, NetworkPolicy(policy), goal=None, coupling=coupling)
+    rng = np.random.default_rng(2)
+    centre = np.array([-8.0, 2.0, 0.0, 1.0]) + rng.normal(size=(64, 4)) * np.array([3, 1, 0.5, 1])
+    radius = rng.uniform(0, 1, size=(64, 4)) * np.array([0.5, 0.3, 0.3, 0.5])
+    low, high = torch.tensor(centre - radius), torch.tensor(centre + radius)
+    lb = prop.lower_bound(low, high).numpy()
+    pts = centre[:, None] - radius[:, None] + 2 * radius[:, None] * rng.uniform(size=(64, 400, 4))
+    g = prop.check(pts.reshape(-1, 4)).reshape(64, 400)
+    assert np.all(lb[:, None] <= g)
+    assert np.isfinite(lb).mean() > 0.5

@@ -25,10 +25,16 @@ Conditions (each a function g that must be >= 0, or > 0, on the box):
 - condition 3, ``boundary``: over pairs (s, t) of a box of task i's last states
   and a box of task i+1's first states, g(s, t) = C(s, i) - C(t, i + 1) > 0.
 
-Condition 2's lower bound over a box S: min_S C(., i) - max_{S'} C(., i) - eps_i,
-with S' the interval successor box (bounds of C by the chosen ``BOUND_METHODS``
-entry). It ignores that s and f(s) are close; branch and bound makes it tight
-as boxes shrink (the loss is about Lipschitz(C) x (width(S) + width(S'))).
+Condition 2's lower bound over a box S is the better of two sound bounds:
+
+- decoupled: min_S C(., i) - max_{S'} C(., i) - eps_i, with S' the interval
+  successor box (bounds of C by the chosen ``BOUND_METHODS`` entry). It ignores
+  that s and f(s) are close: its loss is about Lipschitz(C) x (width(S) + width(S'));
+- coupled (``coupling="affine"``, default): CROWN's linear lower bound of C on S
+  and linear upper bound on S', with f(s) carried as affine forms in s's noise
+  symbols (``verifiers.affine_forms``; the policy's actions as the middle of its
+  CROWN bounds), so the difference a.s - a'.f(s) is minimized with s and f(s)
+  correlated: its loss is about |a - a'| width(S) + dt-sized nonlinearity terms.
 """
 
 from __future__ import annotations
@@ -40,7 +46,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from verifiers.bounds import BOUND_METHODS, ElementwiseAffine, compile_network, evaluate
+from verifiers.affine_forms import AffineForm, affine_namespace, constant_forms, from_box
+from verifiers.bounds import BOUND_METHODS, ROUNDING, ElementwiseAffine, compile_network, evaluate, linear_bounds
 from verifiers.intervals import Interval, successor_box
 from verifiers.regions import BoxProperty
 
@@ -107,6 +114,9 @@ class ActionSource(Protocol):
     def numpy_actions(self, states: np.ndarray) -> np.ndarray:
         """Actions at states (n, d) -> (n, m), float64 numpy (used to re-check witnesses)."""
 
+    def action_forms(self, low: torch.Tensor, high: torch.Tensor) -> AffineForm:
+        """Affine forms (B, m) in the state box's symbols (``affine_forms.from_box``) enclosing the actions."""
+
 
 @dataclass(frozen=True)
 class FixedAction:
@@ -127,6 +137,9 @@ class FixedAction:
 
     def numpy_actions(self, states: np.ndarray) -> np.ndarray:
         return np.broadcast_to(np.asarray(self.action, dtype=np.float64), (np.shape(states)[0], len(self.action)))
+
+    def action_forms(self, low: torch.Tensor, high: torch.Tensor) -> AffineForm:
+        return constant_forms(self._t().expand(low.shape[0], -1), low.shape[1])
 
 
 @dataclass
@@ -151,6 +164,18 @@ class NetworkPolicy:
     def numpy_actions(self, states: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             return evaluate(self._ops, torch.as_tensor(np.asarray(states, dtype=np.float64))).numpy()
+
+    def action_forms(self, low: torch.Tensor, high: torch.Tensor) -> AffineForm:
+        """The CROWN bounds' middle line as the form, half their largest gap over the box as its error."""
+        lb, _ = linear_bounds(self._ops, low, high)
+        mid, rad = (low + high) / 2, (high - low) / 2
+        a_mid, c_mid = (lb.a_lo + lb.a_hi) / 2, (lb.c_lo + lb.c_hi) / 2
+        a_half, c_half = (lb.a_hi - lb.a_lo) / 2, (lb.c_hi - lb.c_lo) / 2
+        centre = (a_mid @ mid[..., None])[..., 0] + c_mid
+        gens = a_mid * rad[:, None, :]
+        gap = (a_half @ mid[..., None])[..., 0] + (a_half.abs() @ rad[..., None])[..., 0] + c_half
+        mag = (lb.a_hi.abs() @ (mid.abs() + rad)[..., None])[..., 0] + lb.c_hi.abs() + lb.c_lo.abs()
+        return AffineForm(centre, gens, gap.clamp(min=0.0) + lb.slack + ROUNDING * mag)
 
 
 # --- goal sets over boxes ---------------------------------------------------------------------------
@@ -192,6 +217,8 @@ class DecreaseCondition:
     goal: Any = None
     """The task's goal region G_i (a ``BoxRegion``), or None to constrain every state."""
     bounds: str = "crown"
+    coupling: str = "affine"
+    """"affine": also the coupled bound through affine forms (the better of the two is used); "interval": not."""
 
     @property
     def eps(self) -> float:
@@ -201,6 +228,37 @@ class DecreaseCondition:
         return successor_box(self.model.step, Interval(low, high), self.policy.action_box(low, high))
 
     def lower_bound(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+        decoupled = self.decoupled_lower_bound(low, high)
+        if self.coupling != "affine":
+            return decoupled
+        return torch.fmax(decoupled, self.coupled_lower_bound(low, high))
+
+    def coupled_lower_bound(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+        """C(s) >= a.s + c on S and C(s') <= a'.s' + c' on a box containing f(S), with s' = f(s) as affine
+        forms in s's symbols: g >= min over the symbols of the difference of the two linear functions."""
+        ops = self.cert.ops(self.task)
+        s = from_box(low, high)
+        nxt = self.model.step(s, self.policy.action_forms(low, high), xp=affine_namespace())
+        box = nxt.interval()
+        finite = (torch.isfinite(box.lo).all(-1) & torch.isfinite(box.hi).all(-1)
+                  & torch.isfinite(nxt.gens).all(-1).all(-1) & torch.isfinite(nxt.err).all(-1))
+        n_lo = torch.where(finite[:, None], box.lo, low)
+        n_hi = torch.where(finite[:, None], box.hi, high)
+        now, _ = linear_bounds(ops, low, high)
+        then, _ = linear_bounds(ops, n_lo, n_hi)
+        a, c = now.a_lo[:, 0], now.c_lo[:, 0]
+        a2, c2 = then.a_hi[:, 0], then.c_hi[:, 0]
+        mid, rad = (low + high) / 2, (high - low) / 2
+        const = (a * mid).sum(-1) + c - (a2 * nxt.centre).sum(-1) - c2 - self.eps
+        coef = a * rad - torch.einsum("bd,bdn->bn", a2, nxt.gens)
+        err = (a2.abs() * nxt.err).sum(-1)
+        mag = ((a.abs() * (mid.abs() + rad)).sum(-1) + c.abs() + (a2.abs() * (nxt.centre.abs() + nxt.radius)).sum(-1)
+               + c2.abs() + self.eps)
+        lb = const - coef.abs().sum(-1) - err - now.slack[:, 0] - then.slack[:, 0] - ROUNDING * mag
+        return torch.where(finite, lb, torch.full_like(lb, -float("inf")))
+
+    def decoupled_lower_bound(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+        """min over S of C - max over the interval successor box of C - eps_i."""
         ops = self.cert.ops(self.task)
         bound = BOUND_METHODS[self.bounds]
         c_lo = bound(ops, low, high)[0][:, 0]
@@ -243,9 +301,9 @@ def _torch_namespace():
 
 
 def decrease(cert: BoundableCertificate, i: int, model: Any, policy: ActionSource, goal: Any = None,
-             bounds: str = "crown") -> BoxProperty:
+             bounds: str = "crown", coupling: str = "affine") -> BoxProperty:
     """Condition 2 of task i as a ``BoxProperty`` (see ``DecreaseCondition``)."""
-    return DecreaseCondition(_compiled(cert, i), int(i), model, policy, goal, bounds).property()
+    return DecreaseCondition(_compiled(cert, i), int(i), model, policy, goal, bounds, coupling).property()
 
 
 def boundary(cert: BoundableCertificate, i: int, state_dim: int, bounds: str = "crown") -> BoxProperty:
