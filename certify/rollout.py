@@ -19,7 +19,12 @@ from certify.tasks import ReachTask, TaskFamily, start_states
 from certify.trajectories import TrajectorySet
 
 Policy = Callable[[np.ndarray], np.ndarray]
-"""A batch policy: observations (n, obs_dim) float32 -> actions (n, action_dim)."""
+"""A batch policy: observations (n, obs_dim) float32 -> actions (n, action_dim).
+
+A policy whose attribute ``observes_time`` is true is called ``policy(obs, steps)``
+instead, ``steps`` (n,) int being the steps each episode has taken so far (0 at
+its start state): for agents that observe elapsed time.
+"""
 
 
 class PolicyOutputError(ValueError):
@@ -74,7 +79,10 @@ def rollout(
         if idx.size == 0:
             break
         s = states[idx, t]
-        a = np.asarray(policy(model.observe(s)), dtype=np.float64)
+        obs = model.observe(s)
+        # policies that declare ``observes_time`` also get the elapsed step count of each episode
+        a = policy(obs, np.full(idx.size, t)) if getattr(policy, "observes_time", False) else policy(obs)
+        a = np.asarray(a, dtype=np.float64)
         if a.shape != (idx.size, model.action_dim):
             raise PolicyOutputError(
                 f"policy returned actions of shape {a.shape} for {idx.size} observations; "

@@ -1,15 +1,17 @@
-"""``certify rollout``: roll a policy on tasks of a family and write a trajectory set."""
+"""``certify rollout``: roll an agent (or a scripted policy) on tasks of a family and write a trajectory set."""
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from certify.cli.common import console, fail
+from certify.cli.common import console, fail, show_progress
 
 
 def summary_table(ts, family, title: str) -> Table:
@@ -24,18 +26,36 @@ def summary_table(ts, family, title: str) -> Table:
     return table
 
 
+@contextlib.contextmanager
+def progress_bar(label: str, total: int, enabled: bool) -> Iterator[Callable[[int], None] | None]:
+    """A rich progress bar over ``total`` items, or None when disabled (not a terminal, or --quiet)."""
+    if not enabled:
+        yield None
+        return
+    with Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console,
+                  transient=True) as bar:
+        task = bar.add_task(label, total=total)
+        yield lambda done: bar.update(task, completed=done)
+
+
 def rollout_command(
     env: str = typer.Option("parking", "--env", help="environment name"),
-    policy: str = typer.Option("path-follower", "--policy", help="scripted policy: path-follower or random"),
+    agent: str | None = typer.Option(
+        None, "--agent", help="agent: an SB3 .zip, module:function, path.py:function, oracle:casadi|ompl, "
+                              "scripted:NAME"),
+    policy: str | None = typer.Option(None, "--policy", help="scripted policy: path-follower (default) or random"),
+    trust_agent: bool = typer.Option(False, "--trust-agent",
+                                     help="load the SB3 zip with plain SB3 loading (runs its pickled code)"),
+    algo: str | None = typer.Option(None, "--algo", help="SB3 algorithm of the zip, if certify cannot tell"),
+    stochastic: bool = typer.Option(False, "--stochastic", help="sample the agent's actions (default: deterministic)"),
     tasks: str = typer.Option("0-19", "--tasks", help="task indices, e.g. 5-19 or 0,2,4"),
     episodes: int = typer.Option(1, "--episodes", min=1, help="episodes per task"),
-    seed: int = typer.Option(0, "--seed", help="seeds start states and random policies"),
-    output: Optional[Path] = typer.Option(None, "-o", "--output", help="write the trajectory set (.npz) here"),
+    seed: int = typer.Option(0, "--seed", help="seeds start states, random policies and stochastic agents"),
+    output: Path | None = typer.Option(None, "-o", "--output", help="write the trajectory set (.npz) here"),  # noqa: B008
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar and no table"),
 ) -> None:
-    """Roll a policy on tasks of an environment's family (batched) and print per-task results."""
+    """Roll an agent on tasks of an environment's family (batched) and print per-task results."""
     from certify.envs import make_model
-    from certify.policies import scripted_policy
-    from certify.rollout import rollout
     from certify.tasks import parse_task_range
 
     model = make_model(env)
@@ -44,9 +64,29 @@ def rollout_command(
         indices = parse_task_range(tasks)
     except ValueError as e:
         fail(f"--tasks: {e}")
-    pol = scripted_policy(policy, model, seed)
-    ts = rollout(model, pol, indices, episodes=episodes, seed=seed, meta={"policy": policy})
-    console.print(summary_table(ts, family, f"{env}: {policy}, seed {seed}"))
+    if agent is not None and policy is not None:
+        fail("give either --agent or --policy, not both")
+    if agent is None and (trust_agent or stochastic or algo):
+        fail("--trust-agent, --stochastic and --algo apply to --agent")
+    if agent is not None:
+        from certify.agents import load_agent
+
+        loaded = load_agent(agent, model, trust=trust_agent, deterministic=not stochastic, algo=algo)
+        total = len(indices) * episodes
+        with progress_bar(f"rollout {loaded.name}", total, show_progress() and not quiet) as progress:
+            ts = loaded.rollout(model, indices, episodes=episodes, seed=seed, progress=progress)
+        mode = "stochastic" if stochastic else "deterministic"
+        title = f"{env}: {loaded.name} ({loaded.describe().get('kind')}, {mode}), seed {seed}"
+    else:
+        from certify.policies import scripted_policy
+        from certify.rollout import rollout
+
+        name = policy or "path-follower"
+        pol = scripted_policy(name, model, seed)
+        ts = rollout(model, pol, indices, episodes=episodes, seed=seed, meta={"policy": name})
+        title = f"{env}: {name}, seed {seed}"
+    if not quiet:
+        console.print(summary_table(ts, family, title))
     console.print(f"solved {int(ts.solved.sum())}/{len(ts)} episodes, {int((ts.lengths - 1).sum())} transitions")
     if output is not None:
         ts.save(output)

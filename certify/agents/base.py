@@ -1,0 +1,129 @@
+"""Agents: what certify evaluates. A policy agent is rolled out batched; an oracle agent plans.
+
+Every agent has a ``name``, ``describe()`` (the JSON object reports record: spec,
+kind, algorithm, the file's sha256, whether predictions are deterministic, the
+vecnormalize file used) and ``rollout(model, task_indices, episodes, seed,
+starts=None) -> TrajectorySet``, whose start states are the seeded
+``certify.tasks.start_states`` unless ``starts`` is given.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from certify.envs.base import EnvModel
+from certify.errors import CertifyError
+from certify.trajectories import TrajectorySet
+
+Progress = Callable[[int], None]
+"""Called with the number of trajectories an agent's rollout has finished so far."""
+
+
+class AgentSpaceError(CertifyError, ValueError):
+    """An agent whose observation or action space does not fit the environment."""
+
+
+class Agent(ABC):
+    """An agent certify can roll out on tasks of a family."""
+
+    name: str
+
+    @abstractmethod
+    def describe(self) -> dict[str, Any]:
+        """What a report records about the agent (JSON-serializable)."""
+
+    @abstractmethod
+    def rollout(self, model: EnvModel, task_indices: Sequence[int], episodes: int = 1, seed: int = 0,
+                starts: np.ndarray | None = None, progress: Progress | None = None) -> TrajectorySet:
+        """The agent's trajectories on every (task, episode) pair, task by task.
+
+        ``progress``, if given, is called with the number of trajectories finished so far.
+        """
+
+
+@dataclass
+class PolicyAgent(Agent):
+    """An agent given by a batch policy (obs (n, d) -> actions (n, m)), rolled out with ``certify.rollout``.
+
+    Attributes:
+        name: short display name.
+        spec: what the user typed (``ppo.zip``, ``module:function``, ...).
+        kind: "sb3", "callable" or "scripted".
+        policy: the batch policy (may declare ``observes_time``).
+        info: further fields for ``describe`` (algorithm, sha256, deterministic, vecnormalize, ...).
+        rng_context: called with the rollout seed; the rollout runs inside the context it returns
+            (stochastic SB3 agents seed torch's generator there, without touching the caller's).
+    """
+
+    name: str
+    spec: str
+    kind: str
+    policy: Callable[..., np.ndarray]
+    info: dict[str, Any] = field(default_factory=dict)
+    rng_context: Callable[[int], AbstractContextManager] | None = None
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "spec": self.spec, "kind": self.kind, **self.info}
+
+    def rollout(self, model: EnvModel, task_indices: Sequence[int], episodes: int = 1, seed: int = 0,
+                starts: np.ndarray | None = None, progress: Progress | None = None) -> TrajectorySet:
+        """Batched rollout of all pairs at once; with ``progress``, one batch per task (same starts, same result)."""
+        from certify.rollout import rollout
+
+        task_indices = [int(i) for i in task_indices]
+        meta = {"agent": self.describe()}
+        context = self.rng_context(seed) if self.rng_context is not None else contextlib.nullcontext()
+        with context:
+            if progress is None:
+                return rollout(model, self.policy, task_indices, episodes=episodes, seed=seed, starts=starts,
+                               meta=meta)
+            parts = []
+            for k, i in enumerate(task_indices):
+                part_starts = None if starts is None else np.asarray(starts)[k * episodes:(k + 1) * episodes]
+                parts.append(rollout(model, self.policy, [i], episodes=episodes, seed=seed, starts=part_starts,
+                                     meta=meta))
+                progress((k + 1) * episodes)
+        return TrajectorySet.concatenate(parts, meta={**parts[0].meta, "tasks": task_indices})
+
+
+def env_action_space(model: EnvModel) -> spaces.Box:
+    """The environment's action box (what ``EnvModel.step`` clips actions into)."""
+    low = np.asarray(model.action_low, dtype=np.float32)
+    return spaces.Box(low=low, high=np.asarray(model.action_high, dtype=np.float32), dtype=np.float32)
+
+
+def _fits(agent_space: spaces.Space, env_space: spaces.Space, bounds: bool) -> bool:
+    if type(agent_space) is not type(env_space):
+        return False
+    if isinstance(agent_space, spaces.Box):
+        if agent_space.shape != env_space.shape:
+            return False
+        return not bounds or (np.allclose(agent_space.low, env_space.low) and
+                              np.allclose(agent_space.high, env_space.high))
+    return agent_space == env_space
+
+
+def check_spaces(spec: str, model: EnvModel, agent_obs: spaces.Space, agent_act: spaces.Space,
+                 env_obs: spaces.Space | None = None, note: str = "") -> None:
+    """Raise ``AgentSpaceError`` (one line showing both pairs of spaces) unless the agent fits the env.
+
+    Observations must agree in type and shape; actions in type, shape and bounds (an
+    agent's actions are scaled to its own bounds, so other bounds would change them).
+    ``env_obs`` is what the agent should see (the environment's observation space after
+    the agent's own transform, if it has one).
+    """
+    env_obs = env_obs if env_obs is not None else model.observation_space()
+    env_act = env_action_space(model)
+    if _fits(agent_obs, env_obs, bounds=False) and _fits(agent_act, env_act, bounds=True):
+        return
+    raise AgentSpaceError(
+        f"agent {spec} does not fit environment {model.name}: agent observation space {agent_obs}, "
+        f"action space {agent_act}; environment observation space {env_obs}{note}, action space {env_act}")

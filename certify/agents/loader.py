@@ -1,0 +1,142 @@
+"""``load_agent(spec, model)``: one entry point for every kind of agent certify evaluates.
+
+Agent specs (the ``--agent`` argument):
+
+- ``PATH.zip``: an SB3 / sb3-contrib zip, loaded safely (``certify.agents.sb3``);
+  ``trust=True`` (``--trust-agent``) uses plain ``ALGO.load`` instead. A
+  ``vecnormalize.pkl`` beside it is applied in evaluation mode;
+- ``module:function`` or ``path.py:function``: a batch policy or a factory taking
+  the env model (``certify.agents.callables``);
+- ``oracle:NAME``: a planner of the ``planners`` registry (``casadi``, ``ompl``);
+- ``scripted:NAME``: a scripted policy of ``certify.policies`` (``path-follower``, ``random``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from certify.agents.base import Agent, PolicyAgent, check_spaces
+from certify.agents.sb3 import AgentLoadError, load_safe, load_trusted, observation_transform, read_zip
+from certify.agents.vecnormalize import find_vecnormalize, read_vecnormalize, trusted_vecnormalize
+from certify.envs.base import EnvModel
+
+
+def _sha256(path: Path) -> str:
+    from certify.cli.common import sha256_file
+
+    return sha256_file(path)
+
+
+@contextlib.contextmanager
+def seeded_torch(seed: int) -> Iterator[None]:
+    """Run a block with torch's CPU generator seeded, restoring the caller's generator state afterwards."""
+    import torch
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(int(seed))
+        yield
+
+
+def load_sb3_agent(spec: str, model: EnvModel, trust: bool = False, deterministic: bool = True,
+                   algo: str | None = None) -> PolicyAgent:
+    """An SB3 zip as an agent (see ``certify.agents.sb3``); its spaces are checked against the env's."""
+    path = Path(spec)
+    z = read_zip(path)
+    transform = observation_transform(z.certify, path)
+    if trust:
+        algorithm, policy = load_trusted(path, algo)
+    else:
+        algorithm, policy = load_safe(z)
+        if algo is not None and algo.lower() != algorithm.name.lower():
+            raise AgentLoadError(f"{path}: --algo {algo} given, but the zip holds a {algorithm.name} policy")
+    env_obs = model.observation_space()
+    expected = transform.space(env_obs) if transform is not None else env_obs
+    check_spaces(spec, model, policy.observation_space, policy.action_space, expected,
+                 note=" (after the agent's stored observation transform)" if transform is not None else "")
+    vec_path = find_vecnormalize(path)
+    normalizer = None
+    if vec_path is not None:
+        normalizer = (trusted_vecnormalize if trust else read_vecnormalize)(vec_path)
+        if normalizer.mean.shape != policy.observation_space.shape:
+            raise AgentLoadError(f"{vec_path}: statistics of shape {normalizer.mean.shape} do not fit the agent's "
+                                 f"observations of shape {policy.observation_space.shape}")
+    policy.transform, policy.normalizer, policy.deterministic = transform, normalizer, bool(deterministic)
+    info = {
+        "algorithm": algorithm.name,
+        "path": str(path),
+        "sha256": _sha256(path),
+        "deterministic": bool(deterministic),
+        "trusted": bool(trust),
+        "sb3_version": z.sb3_version,
+        "vecnormalize": None if normalizer is None else {**normalizer.describe(), "sha256": _sha256(vec_path)},
+        "observation_transform": None if transform is None else transform.to_json(),
+        "training": (z.certify or {}).get("training"),
+    }
+    return PolicyAgent(name=path.stem, spec=spec, kind="sb3", policy=policy, info=info,
+                       rng_context=None if deterministic else seeded_torch)
+
+
+def load_callable_agent(spec: str, model: EnvModel, trust: bool = False, deterministic: bool = True,
+                        algo: str | None = None) -> PolicyAgent:
+    from certify.agents.callables import make_policy, resolve
+
+    obj, source = resolve(spec)
+    policy = make_policy(obj, model, spec)
+    info = {"algorithm": getattr(obj, "__qualname__", type(obj).__name__), "path": str(source) if source else None,
+            "sha256": _sha256(source) if source is not None and source.is_file() else None,
+            "deterministic": None, "vecnormalize": None}
+    return PolicyAgent(name=spec.rpartition(":")[2], spec=spec, kind="callable", policy=policy, info=info)
+
+
+def load_scripted_agent(spec: str, model: EnvModel, trust: bool = False, deterministic: bool = True,
+                        algo: str | None = None) -> PolicyAgent:
+    from certify.policies import scripted_policy
+
+    name = spec.partition(":")[2]
+    policy = scripted_policy(name, model, seed=0)
+    info = {"algorithm": type(policy).__name__, "sha256": None, "deterministic": name != "random",
+            "vecnormalize": None}
+    return PolicyAgent(name=name, spec=spec, kind="scripted", policy=policy, info=info)
+
+
+def load_oracle_agent(spec: str, model: EnvModel, trust: bool = False, deterministic: bool = True,
+                      algo: str | None = None) -> Agent:
+    from certify.agents.oracle import OracleAgent
+
+    name = spec.partition(":")[2]
+    agent = OracleAgent(name=f"oracle-{name}", planner=name, spec=spec)
+    agent.make_planner(model)  # unknown planner names fail here, not at rollout
+    return agent
+
+
+Loader = Callable[..., Agent]
+
+PREFIXES: dict[str, Loader] = {"oracle": load_oracle_agent, "scripted": load_scripted_agent}
+"""Agent specs ``PREFIX:NAME`` and their loaders."""
+
+
+def load_agent(spec: str, model: EnvModel, trust: bool = False, deterministic: bool = True,
+               algo: str | None = None) -> Agent:
+    """The agent ``spec`` names (see the module docstring), checked against ``model``'s spaces where it has any.
+
+    Args:
+        spec: what the user typed after ``--agent``.
+        model: the environment model the agent will act in.
+        trust: load SB3 zips (and vecnormalize files) with plain pickle-based loading.
+        deterministic: deterministic predictions (SB3 agents); recorded in ``describe()``.
+        algo: the SB3 algorithm's name, where the zip does not tell it (trusted loading) or to insist on one.
+    """
+    spec = str(spec).strip()
+    prefix, sep, rest = spec.partition(":")
+    if sep and prefix.lower() in PREFIXES:
+        if not rest:
+            raise AgentLoadError(f"agent {spec!r}: name what follows {prefix}:")
+        return PREFIXES[prefix.lower()](spec, model, trust, deterministic, algo)
+    if spec.lower().endswith(".zip"):
+        return load_sb3_agent(spec, model, trust, deterministic, algo)
+    if ":" in spec:
+        return load_callable_agent(spec, model, trust, deterministic, algo)
+    raise AgentLoadError(f"agent {spec!r}: expected an SB3 .zip, module:function, path.py:function, "
+                         f"oracle:PLANNER or scripted:NAME")

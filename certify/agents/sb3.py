@@ -1,0 +1,407 @@
+"""Loading SB3 / sb3-contrib agent zips safely: no unpickling, the policy rebuilt from JSON and weights.
+
+An SB3 zip holds ``data`` (JSON; values JSON cannot hold are cloudpickled under
+``":serialized:"`` keys, next to a JSON summary of their first-level attributes),
+``policy.pth`` (a state dict) and a few other members. ``SB3 ALGO.load`` unpickles
+the ``":serialized:"`` values, so a zip from a stranger can run code. The safe path
+here never decodes them. It rebuilds the policy from:
+
+- the policy class, identified from its JSON summary (its module and the qualified
+  names of the methods it defines) among the MLP policy classes of the registered
+  algorithms (``ALGORITHMS``: PPO, A2C, SAC, TD3, DDPG, TQC, ARS, TRPO, CrossQ);
+- the spaces, rebuilt from their JSON summaries (Box and Discrete);
+- ``policy_kwargs`` in their JSON form: net_arch and the other plain values as
+  stored, ``activation_fn`` by name among torch's activation modules, the default
+  ``FlattenExtractor``; the optimizer settings are dropped (they do not affect
+  predictions);
+- ``policy.pth`` through ``torch.load(..., weights_only=True)``, loaded strictly.
+
+Anything else (a custom policy class or features extractor, a value that is only
+a pickle) is refused with a message naming ``--trust-agent``, which loads with
+plain ``ALGO.load``. Predictions go through the policy's own ``predict`` (what
+``ALGO.predict`` calls), deterministic unless asked otherwise, so they equal SB3's.
+
+A certify-specific member ``certify.json`` (see ``certify.agents.observations``)
+may carry the observation transform the agent was trained with; a
+``vecnormalize.pkl`` next to the zip is applied in evaluation mode
+(``certify.agents.vecnormalize``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import io
+import json
+import re
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from certify.agents.errors import TRUST_HINT, AgentLoadError
+from certify.agents.observations import CERTIFY_MEMBER, ObservationTransform
+from certify.agents.vecnormalize import ObservationNormalizer
+from certify.errors import CertifyError
+
+__all__ = ["ALGORITHMS", "AgentLoadError", "SB3Policy", "load_safe", "load_trusted", "read_zip"]
+
+
+# --- algorithms ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class AlgorithmSpec:
+    """How to recognise one algorithm's zips and rebuild its policy.
+
+    Attributes:
+        name: the algorithm's class name (what reports show).
+        target: "module:Class" of the algorithm (imported only when needed).
+        policies: names in the algorithm's ``policy_aliases`` that are MLP policies.
+        construct: how the algorithm builds its policy: "on_policy" (with lr_schedule and
+            use_sde), "off_policy" (with lr_schedule) or "no_schedule" (ARS).
+        requires: keys of ``data`` that only this algorithm (among those sharing a policy class) saves.
+        matches: an extra test on ``data`` (name of a function in ``_DATA_TESTS``), or None.
+    """
+
+    name: str
+    target: str
+    policies: tuple[str, ...] = ("MlpPolicy",)
+    construct: str = "off_policy"
+    requires: tuple[str, ...] = ()
+    matches: str | None = None
+
+
+def _is_ddpg(data: dict) -> bool:
+    return data.get("policy_delay") == 1 and data.get("target_noise_clip") == 0.0
+
+
+_DATA_TESTS = {"ddpg": _is_ddpg, "not_ddpg": lambda d: not _is_ddpg(d)}
+
+# order matters where algorithms share a policy class: the more specific first
+ALGORITHMS: dict[str, AlgorithmSpec] = {s.name.lower(): s for s in (
+    AlgorithmSpec("TRPO", "sb3_contrib:TRPO", construct="on_policy", requires=("cg_max_steps",)),
+    AlgorithmSpec("PPO", "stable_baselines3:PPO", construct="on_policy", requires=("clip_range", "n_epochs")),
+    AlgorithmSpec("A2C", "stable_baselines3:A2C", construct="on_policy", requires=("normalize_advantage",)),
+    AlgorithmSpec("SAC", "stable_baselines3:SAC"),
+    AlgorithmSpec("DDPG", "stable_baselines3:DDPG", matches="ddpg"),
+    AlgorithmSpec("TD3", "stable_baselines3:TD3", matches="not_ddpg"),
+    AlgorithmSpec("TQC", "sb3_contrib:TQC"),
+    AlgorithmSpec("CrossQ", "sb3_contrib:CrossQ"),
+    AlgorithmSpec("ARS", "sb3_contrib:ARS", policies=("MlpPolicy", "LinearPolicy"), construct="no_schedule"),
+)}
+
+
+def _import(target: str) -> Any:
+    module, _, name = target.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def algorithm_class(name: str) -> Any:
+    """The SB3 algorithm class registered as ``name`` (case-insensitive)."""
+    spec = ALGORITHMS.get(name.lower())
+    if spec is None:
+        raise AgentLoadError(f"unknown SB3 algorithm {name!r}; known: {', '.join(s.name for s in ALGORITHMS.values())}")
+    return _import(spec.target)
+
+
+# --- reading the zip -------------------------------------------------------------------------
+@dataclass
+class SB3Zip:
+    """The members of an SB3 zip that safe loading reads (nothing unpickled)."""
+
+    path: Path
+    data: dict
+    policy_state: dict
+    sb3_version: str | None
+    certify: dict | None = None
+    members: list[str] = field(default_factory=list)
+
+
+def read_zip(path: str | Path) -> SB3Zip:
+    """Read ``data`` (JSON), ``policy.pth`` (weights only), the SB3 version and ``certify.json``."""
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise AgentLoadError(f"{path}: no such agent file")
+    try:
+        with zipfile.ZipFile(path) as z:
+            members = z.namelist()
+            for need in ("data", "policy.pth"):
+                if need not in members:
+                    raise AgentLoadError(f"{path}: not an SB3 agent zip (no member {need!r})")
+            raw_data = z.read("data")
+            raw_policy = z.read("policy.pth")
+            version = z.read("_stable_baselines3_version").decode(errors="replace").strip() \
+                if "_stable_baselines3_version" in members else None
+            raw_certify = z.read(CERTIFY_MEMBER) if CERTIFY_MEMBER in members else None
+    except AgentLoadError:
+        raise
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, ValueError) as e:
+        raise AgentLoadError(f"{path}: not a readable SB3 agent zip ({type(e).__name__}: {e})") from None
+    try:
+        data = json.loads(raw_data)
+    except (ValueError, UnicodeDecodeError) as e:
+        raise AgentLoadError(f"{path}: member 'data' is not JSON ({e})") from None
+    if not isinstance(data, dict):
+        raise AgentLoadError(f"{path}: member 'data' is not a JSON object")
+    try:
+        state = torch.load(io.BytesIO(raw_policy), map_location="cpu", weights_only=True)
+    except Exception as e:  # weights-only unpickler refusals, truncated files
+        msg = " ".join(str(e).split())[:200]
+        raise AgentLoadError(f"{path}: policy.pth is not a plain state dict ({type(e).__name__}: {msg}); "
+                             f"{TRUST_HINT}") from None
+    if not isinstance(state, dict):
+        raise AgentLoadError(f"{path}: policy.pth does not hold a state dict")
+    certify_doc = None
+    if raw_certify is not None:
+        try:
+            certify_doc = json.loads(raw_certify)
+        except (ValueError, UnicodeDecodeError) as e:
+            raise AgentLoadError(f"{path}: member {CERTIFY_MEMBER!r} is not JSON ({e})") from None
+    return SB3Zip(path=path, data=data, policy_state=state, sb3_version=version, certify=certify_doc,
+                  members=members)
+
+
+def observation_transform(doc: dict | None, path: Path) -> ObservationTransform | None:
+    """The observation transform stored in ``certify.json`` (None if the zip has none)."""
+    if doc is None or doc.get("observation") is None:
+        return None
+    if doc.get("format") != 1:
+        raise AgentLoadError(f"{path}: {CERTIFY_MEMBER} has format {doc.get('format')!r}; this certify reads format 1")
+    try:
+        return ObservationTransform.from_json(doc["observation"])
+    except CertifyError as e:
+        raise AgentLoadError(f"{path}: {CERTIFY_MEMBER}: {e}") from None
+
+
+# --- rebuilding from JSON --------------------------------------------------------------------
+_FUNCTION_REPR = re.compile(r"<function ([\w.<>]+)\.\w+ at 0x[0-9a-f]+>")
+_CLASS_REPR = re.compile(r"^<class '([\w.]+)'>$")
+
+
+def _defined_class_name(entry: dict) -> str | None:
+    """The class whose methods the JSON summary of a serialized class lists (None if it lists no method)."""
+    names = {m.group(1) for v in entry.values() if isinstance(v, str) for m in [_FUNCTION_REPR.search(v)] if m}
+    return names.pop() if len(names) == 1 else None
+
+
+def identify(data: dict, path: Path) -> tuple[AlgorithmSpec, type]:
+    """The algorithm and MLP policy class a zip's ``data`` describes, without unpickling anything."""
+    entry = data.get("policy_class")
+    if not isinstance(entry, dict) or "__module__" not in entry:
+        raise AgentLoadError(f"{path}: data has no readable policy_class; {TRUST_HINT}")
+    module, qualname = entry["__module__"], _defined_class_name(entry)
+    for spec in ALGORITHMS.values():
+        try:
+            algo = _import(spec.target)
+        except ImportError:
+            continue
+        for alias in spec.policies:
+            cls = algo.policy_aliases.get(alias)
+            if cls is None or cls.__module__ != module or cls.__qualname__ != qualname:
+                continue
+            if not all(k in data for k in spec.requires):
+                continue
+            if spec.matches is not None and not _DATA_TESTS[spec.matches](data):
+                continue
+            return spec, cls
+    shown = f"{module}.{qualname}" if qualname else f"a class of {module}"
+    raise AgentLoadError(f"{path}: policy class {shown} is not an MLP policy of a known SB3 algorithm; {TRUST_HINT}")
+
+
+def _parse_array(text: Any, shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray | None:
+    """Parse numpy's ``str()`` of an array (as SB3's JSON summary stores it); None if it was summarized."""
+    if isinstance(text, (int, float)):
+        return np.full(shape, text, dtype=dtype)
+    if not isinstance(text, str) or "..." in text:
+        return None
+    tokens = text.replace("[", " ").replace("]", " ").split()
+    try:
+        values = np.array([float(t) for t in tokens], dtype=np.float64)
+    except ValueError:
+        return None
+    if values.size != int(np.prod(shape)):
+        return None
+    return values.reshape(shape).astype(dtype)
+
+
+def rebuild_space(entry: Any, name: str, path: Path) -> spaces.Space:
+    """A Box or Discrete space from its JSON summary in ``data``."""
+    if not isinstance(entry, dict):
+        raise AgentLoadError(f"{path}: data has no readable {name}")
+    kind = entry.get(":type:", "")
+    try:
+        if kind.endswith("spaces.box.Box'>"):
+            shape = tuple(int(n) for n in entry["_shape"])
+            dtype = np.dtype(entry["dtype"])
+            low, high = _parse_array(entry.get("low"), shape, dtype), _parse_array(entry.get("high"), shape, dtype)
+            if low is None or high is None:
+                raise AgentLoadError(f"{path}: the bounds of {name} are not stored in readable form; {TRUST_HINT}")
+            return spaces.Box(low=low, high=high, shape=shape, dtype=dtype)
+        if kind.endswith("spaces.discrete.Discrete'>"):
+            return spaces.Discrete(int(entry["n"]), start=int(entry.get("start", 0)))
+    except (KeyError, TypeError, ValueError) as e:
+        raise AgentLoadError(f"{path}: cannot read {name} ({type(e).__name__}: {e})") from None
+    raise AgentLoadError(f"{path}: {name} of type {kind or 'unknown'} is not supported (Box and Discrete are); "
+                         f"{TRUST_HINT}")
+
+
+def _activation(text: Any, path: Path) -> type:
+    import torch.nn as nn
+
+    m = _CLASS_REPR.match(text) if isinstance(text, str) else None
+    if m is not None:
+        module, _, name = m.group(1).rpartition(".")
+        cls = getattr(nn, name, None)
+        if module in ("torch.nn.modules.activation", "torch.nn.modules.linear") and isinstance(cls, type) \
+                and issubclass(cls, nn.Module) and cls.__module__ == module:
+            return cls
+    raise AgentLoadError(f"{path}: activation_fn {text!r} is not a torch activation; {TRUST_HINT}")
+
+
+_DROPPED_KWARGS = ("optimizer_class", "optimizer_kwargs")
+"""Optimizer settings: irrelevant for predictions, and classes in the JSON summary."""
+
+
+def rebuild_policy_kwargs(entry: Any, policy_class: type, path: Path) -> dict:
+    """``policy_kwargs`` from their JSON form (see the module docstring)."""
+    if entry is None:
+        return {}
+    if not isinstance(entry, dict):
+        raise AgentLoadError(f"{path}: policy_kwargs is not a JSON object; {TRUST_HINT}")
+    serialized = ":serialized:" in entry
+    allowed = set(inspect.signature(policy_class.__init__).parameters) - {"self", "observation_space",
+                                                                          "action_space", "lr_schedule"}
+    out: dict[str, Any] = {}
+    for key, value in entry.items():
+        if key in (":type:", ":serialized:") or key in _DROPPED_KWARGS:
+            continue
+        if key not in allowed:
+            raise AgentLoadError(f"{path}: policy_kwargs {key!r} is not a parameter of {policy_class.__name__}; "
+                                 f"{TRUST_HINT}")
+        if key == "activation_fn":
+            out[key] = _activation(value, path)
+        elif key == "features_extractor_class":
+            if value != "<class 'stable_baselines3.common.torch_layers.FlattenExtractor'>":
+                raise AgentLoadError(f"{path}: features extractor {value!r} is not SB3's MLP default; {TRUST_HINT}")
+        elif key == "features_extractor_kwargs":
+            if value not in ({}, None):
+                raise AgentLoadError(f"{path}: features_extractor_kwargs {value!r} not supported; {TRUST_HINT}")
+        elif serialized and isinstance(value, str):  # str() of an object that only the pickle holds
+            raise AgentLoadError(f"{path}: policy_kwargs {key!r} = {value!r} can only be unpickled; {TRUST_HINT}")
+        else:
+            out[key] = value
+    return out
+
+
+def _constant_schedule(_: float) -> float:
+    return 0.0
+
+
+def rebuild_policy(z: SB3Zip) -> tuple[AlgorithmSpec, Any]:
+    """Construct the policy from the zip's JSON and load its weights (strict); returns (algorithm, policy)."""
+    spec, cls = identify(z.data, z.path)
+    obs_space = rebuild_space(z.data.get("observation_space"), "observation_space", z.path)
+    act_space = rebuild_space(z.data.get("action_space"), "action_space", z.path)
+    kwargs = rebuild_policy_kwargs(z.data.get("policy_kwargs"), cls, z.path)
+    try:
+        if spec.construct == "on_policy":
+            kwargs.setdefault("use_sde", bool(z.data.get("use_sde", False)))
+            policy = cls(obs_space, act_space, _constant_schedule, **kwargs)
+        elif spec.construct == "off_policy":
+            policy = cls(obs_space, act_space, _constant_schedule, **kwargs)
+        else:
+            policy = cls(obs_space, act_space, **kwargs)
+    except (TypeError, ValueError, AssertionError, KeyError) as e:
+        raise AgentLoadError(f"{z.path}: cannot rebuild the {spec.name} policy from data "
+                             f"({type(e).__name__}: {e}); {TRUST_HINT}") from None
+    try:
+        policy.load_state_dict(z.policy_state, strict=True)
+    except (RuntimeError, KeyError, TypeError) as e:
+        msg = " ".join(str(e).split())[:300]
+        raise AgentLoadError(f"{z.path}: policy.pth does not fit the {spec.name} policy rebuilt from data "
+                             f"({msg}); {TRUST_HINT}") from None
+    policy.set_training_mode(False)
+    return spec, policy
+
+
+# --- the batch policy ------------------------------------------------------------------------
+@dataclass
+class SB3Policy:
+    """A batch policy over environment observations: transform -> normalize -> SB3 ``predict``.
+
+    ``predict`` is the policy's (safe path) or the algorithm's (trusted path); both
+    are SB3's own prediction code. ``observes_time`` tells ``certify.rollout`` to
+    pass the elapsed step count (for agents whose stored transform appends time).
+    """
+
+    predict: Any
+    observation_space: spaces.Space
+    action_space: spaces.Space
+    deterministic: bool = True
+    transform: ObservationTransform | None = None
+    normalizer: ObservationNormalizer | None = None
+
+    @property
+    def observes_time(self) -> bool:
+        return self.transform is not None and self.transform.uses_time
+
+    def agent_obs(self, obs: np.ndarray, steps: np.ndarray | int | None = None) -> np.ndarray:
+        """The observation the network sees, given the environment's."""
+        o = np.asarray(obs, dtype=np.float32)
+        if self.transform is not None:
+            o = self.transform(o, steps)
+        if self.normalizer is not None:
+            o = self.normalizer(o)
+        return o
+
+    def __call__(self, obs: np.ndarray, steps: np.ndarray | int | None = None) -> np.ndarray:
+        actions, _ = self.predict(self.agent_obs(obs, steps), deterministic=self.deterministic)
+        return np.asarray(actions)
+
+
+def load_safe(z: SB3Zip) -> tuple[AlgorithmSpec, SB3Policy]:
+    spec, policy = rebuild_policy(z)
+    return spec, SB3Policy(predict=policy.predict, observation_space=policy.observation_space,
+                           action_space=policy.action_space)
+
+
+def load_trusted(path: Path, algo: str | None) -> tuple[AlgorithmSpec, SB3Policy]:
+    """Plain ``ALGO.load`` (unpickles the zip's serialized values: only with --trust-agent)."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    if algo is not None:
+        spec = ALGORITHMS.get(algo.lower())
+        if spec is None:
+            raise AgentLoadError(f"unknown SB3 algorithm {algo!r}; known: "
+                                 f"{', '.join(s.name for s in ALGORITHMS.values())}")
+    else:
+        try:
+            data, _, _ = load_from_zip_file(path, device="cpu", load_data=True)
+        except Exception as e:
+            raise AgentLoadError(f"{path}: plain SB3 loading failed ({type(e).__name__}: {e})") from None
+        spec = _algorithm_of_class(data.get("policy_class"), data, path)
+    try:
+        model = _import(spec.target).load(path, device="cpu")
+    except Exception as e:
+        raise AgentLoadError(f"{path}: {spec.name}.load failed ({type(e).__name__}: {e})") from None
+    return spec, SB3Policy(predict=model.predict, observation_space=model.observation_space,
+                           action_space=model.action_space)
+
+
+def _algorithm_of_class(policy_class: Any, data: dict, path: Path) -> AlgorithmSpec:
+    for spec in ALGORITHMS.values():
+        try:
+            algo = _import(spec.target)
+        except ImportError:
+            continue
+        bases = tuple(algo.policy_aliases.values())
+        if isinstance(policy_class, type) and issubclass(policy_class, bases) \
+                and all(k in data for k in spec.requires) \
+                and (spec.matches is None or _DATA_TESTS[spec.matches](data)):
+            return spec
+    raise AgentLoadError(f"{path}: cannot tell which SB3 algorithm saved this zip (policy class "
+                         f"{getattr(policy_class, '__qualname__', policy_class)}); name it with --algo")
