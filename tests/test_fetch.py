@@ -62,7 +62,8 @@ def test_goal_update_moves_along_y(fetch, env):
     assert fam.train_indices == [0, 1, 2, 3] and fam.test_indices == [4, 5, 6, 7, 8, 9]
     for i in range(10):
         task = fam.task(i)
-        np.testing.assert_allclose(task.goal.center[:3], np.asarray(p.start[:3]) + p.goal_offset + np.array([0, p.shift * i, 0]))
+        expected = np.asarray(p.start[:3]) + p.goal_offset + np.array([0, p.shift * i, 0])
+        np.testing.assert_allclose(task.goal.center[:3], expected)
         assert task.init == fam.task(0).init and task.horizon == 50
         obs, _ = env.reset(seed=0, options={"task_index": i})
         np.testing.assert_allclose(obs["desired_goal"], task.goal.center[:3])

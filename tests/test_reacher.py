@@ -177,7 +177,7 @@ def test_env_terminates_on_collision_success_and_truncates(reacher, env):
     assert term and info["is_success"] and not info["violation"] and r > 5
     # standing still truncates at the horizon
     env.reset(options={"state": s, "task_index": 0})
-    for t in range(env.task.horizon):
+    for _ in range(env.task.horizon):
         _, _, term, trunc, _ = env.step(np.zeros(2))
     assert trunc and not term
 
@@ -215,3 +215,9 @@ def test_params_validation():
         certify.make_model("reacher", nonsense=1)
     with pytest.raises(ValueError, match="n_tasks"):
         ReacherParams(n_boxes=5, n_tasks=10)
+
+
+def test_scalar_clearance_equals_vectorized(reacher):
+    states = random_states(reacher, 500, seed=5)
+    scalar = np.array([reacher.clearance_of(*s[2:5]) for s in states])
+    np.testing.assert_allclose(scalar, reacher.clearance(states), atol=1e-12)

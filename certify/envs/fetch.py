@@ -54,7 +54,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
 from certify.arrays import NUMPY, ArrayNamespace
 from certify.envs.base import EnvModel
@@ -100,7 +99,7 @@ class FetchParams:
     n_tasks: int = 10
 
     @classmethod
-    def from_kwargs(cls, **kwargs: Any) -> "FetchParams":
+    def from_kwargs(cls, **kwargs: Any) -> FetchParams:
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(kwargs) - names)
         if unknown:

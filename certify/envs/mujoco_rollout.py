@@ -16,7 +16,8 @@ goal); ``goal_mask`` is the task's goal region on every recorded state.
 
 from __future__ import annotations
 
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -79,7 +80,7 @@ def env_rollout(
         for lo in range(0, n, len(pool)):
             chunk = list(range(lo, min(lo + len(pool), n)))
             for k, traj in zip(chunk, _run_chunk(pool, policy, model, tasks, task_of[chunk], starts[chunk],
-                                                 seed, lo)):
+                                                 seed, lo), strict=True):
                 trajectories[k] = traj
     finally:
         for env in pool:

@@ -40,10 +40,12 @@ one box height; in the state's coordinates
 Task 0 starts at (-0.3, 0.48), uniform within +-(0.01, 0.004), elbow up (the
 joint angles by inverse kinematics); its goal is |x - 0.3| <= 0.02, |y - 0.04| <= 0.012,
 joint angles free. Tasks 0..3 train, 4..9 test (H = 12 leaves two boxes in the
-source stack in task 9); horizon N_i = 50 + 2 i steps of dt = 0.05 s. A straight
-swing needs about 25 steps: the elbow must flip from up-on-the-left (q2 > 0) to
-up-on-the-right (q2 < 0) through the stretched arm, which a policy that merely
-pulls the fingertip towards the goal does not find.
+source stack in task 9); horizon N_i = 50 + 2 i steps of dt = 0.05 s. The elbow
+must flip from up-on-the-left (q2 > 0) to up-on-the-right (q2 < 0), through the
+stretched or the folded arm; the straight joint-space swing to the goal's
+elbow-up angles (about 20-25 steps) solves tasks 0..5 and hits the grown target
+stack or the source stack in tasks 6..9 (tested): the higher tasks need a
+different path, not a rescaled one.
 
 Task-relative coordinates: the fingertip relative to the goal centre in the frame
 of the task's nominal start-to-goal vector, scaled by its length (start near
@@ -54,8 +56,9 @@ elbow-up inverse kinematics, and n - i.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -105,7 +108,7 @@ class ReacherParams:
                 raise ValueError(f"stack top ({x}, {y}) is out of the arm's reach {reach}")
 
     @classmethod
-    def from_kwargs(cls, **kwargs: Any) -> "ReacherParams":
+    def from_kwargs(cls, **kwargs: Any) -> ReacherParams:
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(kwargs) - names)
         if unknown:
@@ -189,6 +192,32 @@ def segment_box_distance(ax, ay, bx, by, x0, x1, y0, y1) -> np.ndarray:
     return np.where(_segment_crosses_box(ax, ay, bx, by, x0, x1, y0, y1), 0.0, d)
 
 
+def _segment_box_distance_scalar(ax: float, ay: float, bx: float, by: float,
+                                 x0: float, x1: float, y0: float, y1: float) -> float:
+    """``segment_box_distance`` for one segment and one box, in plain floats (for planners' validity checks)."""
+    lo, hi = 0.0, 1.0
+    for a, d, b0, b1 in ((ax, bx - ax, x0, x1), (ay, by - ay, y0, y1)):
+        if abs(d) < 1e-15:
+            if a < b0 or a > b1:
+                lo, hi = 2.0, -1.0
+        else:
+            t0, t1 = (b0 - a) / d, (b1 - a) / d
+            lo, hi = max(lo, min(t0, t1)), min(hi, max(t0, t1))
+    if lo <= hi:
+        return 0.0
+
+    def point_box(px: float, py: float) -> float:
+        return math.hypot(max(x0 - px, px - x1, 0.0), max(y0 - py, py - y1, 0.0))
+
+    dx, dy = bx - ax, by - ay
+    den = dx * dx + dy * dy
+    best = min(point_box(ax, ay), point_box(bx, by))
+    for cx, cy in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
+        t = 0.0 if den <= 0 else min(1.0, max(0.0, ((cx - ax) * dx + (cy - ay) * dy) / den))
+        best = min(best, math.hypot(cx - (ax + t * dx), cy - (ay + t * dy)))
+    return best
+
+
 # --- start distribution --------------------------------------------------------------------
 @dataclass(frozen=True)
 class ArmStart:
@@ -211,7 +240,7 @@ class ArmStart:
         q = inverse_kinematics(self.params, xy, self.elbow)
         return state_from_joints(self.params, q[:, 0], q[:, 1], self.n)
 
-    def shifted(self, offset: Sequence[float]) -> "ArmStart":
+    def shifted(self, offset: Sequence[float]) -> ArmStart:
         off = np.asarray(offset, float)
         if off.shape != (5,) or np.any(off[2:4] != 0):
             raise ValueError(f"an ArmStart shifts by (dx, dy, 0, 0, dn), got {list(off)}")
@@ -290,6 +319,21 @@ class ReacherModel(EnvModel):
             for (ax, ay, cx, cy) in ((bx, by, ex, ey), (ex, ey, tx, ty)):
                 dist = segment_box_distance(ax, ay, cx, cy, x0, x1, y0, y1) - p.link_radius
                 d = np.minimum(d, np.where(empty, np.inf, dist))
+        return d
+
+    def clearance_of(self, q1: float, q2: float, n: float) -> float:
+        """``clearance`` of one configuration, in plain floats (about 50 times faster for a single state)."""
+        p = self.params
+        ex, ey = p.link1 * math.cos(q1), p.base_height + p.link1 * math.sin(q1)
+        tx, ty = ex + p.link2 * math.cos(q1 + q2), ey + p.link2 * math.sin(q1 + q2)
+        d = min(ey, ty) - p.link_radius
+        k = min(max(round(n), 0), p.n_boxes)
+        hw = p.box_width / 2
+        for cx, top in ((p.source_x, max(p.n_boxes - k - 1, 0) * p.box_height), (p.target_x, k * p.box_height)):
+            if top <= 0:
+                continue
+            for ax, ay, bx, by in ((0.0, p.base_height, ex, ey), (ex, ey, tx, ty)):
+                d = min(d, _segment_box_distance_scalar(ax, ay, bx, by, cx - hw, cx + hw, 0.0, top) - p.link_radius)
         return d
 
     def violates(self, states: np.ndarray) -> np.ndarray:
@@ -486,7 +530,8 @@ class ReacherEnv(gym.Env):
         if options.get("state") is not None:
             s = np.asarray(options["state"], dtype=np.float64).reshape(-1)
             if s.shape != (5,) or not np.isfinite(s).all():
-                raise ValueError(f"options['state'] must be 5 finite numbers (x, y, q1, q2, n), got {options['state']!r}")
+                raise ValueError("options['state'] must be 5 finite numbers (x, y, q1, q2, n), "
+                                 f"got {options['state']!r}")
             x, y = forward_kinematics(self.model.params, s[2], s[3])
             if abs(x - s[0]) > 1e-6 or abs(y - s[1]) > 1e-6:
                 raise ValueError(f"options['state']: (x, y) = ({s[0]}, {s[1]}) is not the fingertip of the joint "
