@@ -167,7 +167,8 @@ def flatten_layers(network: nn.Module | Iterable[nn.Module]) -> list[nn.Module]:
 
 
 def compile_network(network: nn.Module | Iterable[nn.Module]) -> list[Op]:
-    """The network as internal ops (weights copied to float64); raises TypeError for unsupported layers."""
+    """The network as internal ops (weights copied to float64, consecutive affine layers composed);
+    raises TypeError for unsupported layers."""
     ops: list[Op] = []
     for layer in flatten_layers(network):
         converter = LAYER_CONVERTERS.get(type(layer))
@@ -176,7 +177,18 @@ def compile_network(network: nn.Module | Iterable[nn.Module]) -> list[Op]:
             raise TypeError(f"bound propagation does not support the layer {type(layer).__name__}; "
                             f"supported: {supported}")
         ops.extend(converter(layer))
-    return ops
+    return _merge_affine(ops)
+
+
+def _merge_affine(ops: list[Op]) -> list[Op]:
+    """Consecutive affine maps composed into one (exact in real arithmetic; IBP of one affine map is exact)."""
+    out: list[Op] = []
+    for op in ops:
+        if isinstance(op, AffineOp) and out and isinstance(out[-1], AffineOp):
+            prev = out.pop()
+            op = AffineOp(op.weight @ prev.weight, op.weight @ prev.bias + op.bias)
+        out.append(op)
+    return out
 
 
 def evaluate(ops: Sequence[Op], x: torch.Tensor) -> torch.Tensor:
@@ -307,33 +319,53 @@ class LinearBounds:
 
 
 def _backward(ops: Sequence[Op], relaxations: Sequence[Relaxation | None], batch: int) -> LinearBounds:
-    """Linear bounds of the outputs of ``ops`` in terms of its input, given each activation's relaxation."""
-    last = next(op for op in reversed(ops) if isinstance(op, AffineOp)) if ops else None
-    n_out = last.weight.shape[0] if last is not None else None
-    if n_out is None:
+    """Linear bounds of the outputs of ``ops`` in terms of its input, given each activation's relaxation.
+
+    Until the first activation (from the output back) the lower and upper functions coincide and
+    are computed once; the identity the pass starts from is never materialized.
+    """
+    if not any(isinstance(op, AffineOp) for op in ops):
         raise ValueError("a network needs at least one affine layer")
-    eye = torch.eye(n_out, dtype=torch.float64).expand(batch, n_out, n_out)
-    a_lo, a_hi = eye, eye
-    c_lo = torch.zeros(batch, n_out, dtype=torch.float64)
-    c_hi = torch.zeros_like(c_lo)
-    mag = torch.zeros_like(c_lo)
+    a_lo: torch.Tensor | None = None  # None: the identity
+    a_hi: torch.Tensor | None = None
+    c_lo = c_hi = mag = torch.zeros((), dtype=torch.float64)
     for op, rel in zip(reversed(ops), reversed(relaxations)):
         if isinstance(op, AffineOp):
-            c_lo = c_lo + a_lo @ op.bias
-            c_hi = c_hi + a_hi @ op.bias
-            mag = mag + torch.maximum(a_lo.abs() @ op.bias.abs(), a_hi.abs() @ op.bias.abs())
-            a_lo, a_hi = a_lo @ op.weight, a_hi @ op.weight
+            if a_lo is None:
+                a_lo = a_hi = op.weight.expand(batch, *op.weight.shape)
+                c_lo, c_hi, mag = c_lo + op.bias, c_hi + op.bias, mag + op.bias.abs()
+            elif a_lo is a_hi:
+                c = a_lo @ op.bias
+                c_lo, c_hi = c_lo + c, c_hi + c
+                mag = mag + a_lo.abs() @ op.bias.abs()
+                a_lo = a_hi = a_lo @ op.weight
+            else:
+                c_lo, c_hi = c_lo + a_lo @ op.bias, c_hi + a_hi @ op.bias
+                mag = mag + torch.maximum(a_lo.abs() @ op.bias.abs(), a_hi.abs() @ op.bias.abs())
+                a_lo, a_hi = a_lo @ op.weight, a_hi @ op.weight
+            continue
+        assert rel is not None
+        if a_lo is None:  # the network ends in an activation
+            n = rel.slope_lo.shape[-1]
+            a_lo = a_hi = torch.eye(n, dtype=torch.float64).expand(batch, n, n)
+        sl, ol, sh, oh = (t[:, None, :] for t in (rel.slope_lo, rel.off_lo, rel.slope_hi, rel.off_hi))
+        off_mag = torch.maximum(ol.abs(), oh.abs())
+        pos_lo = a_lo.clamp(min=0)
+        neg_lo = a_lo - pos_lo
+        if a_lo is a_hi:
+            pos_hi, neg_hi = pos_lo, neg_lo
+            mag = mag + ((pos_lo - neg_lo) * off_mag).sum(-1)
         else:
-            assert rel is not None
-            pos_lo, neg_lo = a_lo.clamp(min=0), a_lo.clamp(max=0)
-            pos_hi, neg_hi = a_hi.clamp(min=0), a_hi.clamp(max=0)
-            sl, ol, sh, oh = (t[:, None, :] for t in (rel.slope_lo, rel.off_lo, rel.slope_hi, rel.off_hi))
-            c_lo = c_lo + (pos_lo * ol + neg_lo * oh).sum(-1)
-            c_hi = c_hi + (pos_hi * oh + neg_hi * ol).sum(-1)
-            mag = mag + torch.maximum((a_lo.abs() * torch.maximum(ol.abs(), oh.abs())).sum(-1),
-                                      (a_hi.abs() * torch.maximum(ol.abs(), oh.abs())).sum(-1))
-            a_lo = pos_lo * sl + neg_lo * sh
-            a_hi = pos_hi * sh + neg_hi * sl
+            pos_hi = a_hi.clamp(min=0)
+            neg_hi = a_hi - pos_hi
+            mag = mag + torch.maximum(((pos_lo - neg_lo) * off_mag).sum(-1), ((pos_hi - neg_hi) * off_mag).sum(-1))
+        c_lo = c_lo + (pos_lo * ol + neg_lo * oh).sum(-1)
+        c_hi = c_hi + (pos_hi * oh + neg_hi * ol).sum(-1)
+        a_lo = pos_lo * sl + neg_lo * sh
+        a_hi = pos_hi * sh + neg_hi * sl
+    assert a_lo is not None and a_hi is not None
+    shape = a_lo.shape[:2]
+    c_lo, c_hi, mag = (t.expand(shape).clone() for t in (c_lo, c_hi, mag))
     return LinearBounds(a_lo, c_lo, a_hi, c_hi, ROUNDING * mag)
 
 
@@ -357,7 +389,7 @@ def linear_bounds(network, low: torch.Tensor, high: torch.Tensor,
             relaxations.append(None)
             continue
         pre_lo, pre_hi = ibp_lo, ibp_hi
-        if intermediate == "crown":
+        if intermediate == "crown" and any(isinstance(o, ActivationOp) for o in ops[:j]):  # else IBP is exact
             lo, hi = _backward(ops[:j], relaxations, batch).concretize(low, high)
             pre_lo, pre_hi = torch.maximum(pre_lo, lo), torch.minimum(pre_hi, hi)
         relaxations.append(parallel_relaxation(op.activation, pre_lo, pre_hi))

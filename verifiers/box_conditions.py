@@ -47,7 +47,8 @@ import torch
 from torch import nn
 
 from verifiers.affine_forms import AffineForm, affine_namespace, constant_forms, from_box
-from verifiers.bounds import BOUND_METHODS, ROUNDING, ElementwiseAffine, compile_network, evaluate, linear_bounds
+from verifiers.bounds import (BOUND_METHODS, ROUNDING, ElementwiseAffine, LinearBounds, compile_network, evaluate,
+                              linear_bounds)
 from verifiers.intervals import Interval, successor_box
 from verifiers.regions import BoxProperty
 
@@ -228,24 +229,37 @@ class DecreaseCondition:
         return successor_box(self.model.step, Interval(low, high), self.policy.action_box(low, high))
 
     def lower_bound(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
-        decoupled = self.decoupled_lower_bound(low, high)
-        if self.coupling != "affine":
-            return decoupled
-        return torch.fmax(decoupled, self.coupled_lower_bound(low, high))
-
-    def coupled_lower_bound(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
-        """C(s) >= a.s + c on S and C(s') <= a'.s' + c' on a box containing f(S), with s' = f(s) as affine
-        forms in s's symbols: g >= min over the symbols of the difference of the two linear functions."""
+        """The better of the decoupled and (``coupling="affine"``) the coupled bound; see the module docstring."""
         ops = self.cert.ops(self.task)
-        s = from_box(low, high)
-        nxt = self.model.step(s, self.policy.action_forms(low, high), xp=affine_namespace())
-        box = nxt.interval()
-        finite = (torch.isfinite(box.lo).all(-1) & torch.isfinite(box.hi).all(-1)
-                  & torch.isfinite(nxt.gens).all(-1).all(-1) & torch.isfinite(nxt.err).all(-1))
+        bound = BOUND_METHODS[self.bounds]
+        interval_next = self.successor(low, high)
+        if self.coupling != "affine":
+            return self._decoupled(bound(ops, low, high)[0][:, 0], interval_next, low, high)
+        now, (c_now, _) = linear_bounds(ops, low, high)
+        if self.bounds == "crown":  # the intersection with IBP, as crown_bounds does
+            c_now = torch.maximum(c_now, BOUND_METHODS["ibp"](ops, low, high)[0])
+        forms = self._affine_successor(low, high)
+        hull = forms.interval()
+        box = Interval(torch.maximum(hull.lo, interval_next.lo), torch.minimum(hull.hi, interval_next.hi))
+        finite = _finite(box)
         n_lo = torch.where(finite[:, None], box.lo, low)
         n_hi = torch.where(finite[:, None], box.hi, high)
-        now, _ = linear_bounds(ops, low, high)
-        then, _ = linear_bounds(ops, n_lo, n_hi)
+        then, (_, c_then) = linear_bounds(ops, n_lo, n_hi)
+        if self.bounds == "crown":
+            c_then = torch.minimum(c_then, BOUND_METHODS["ibp"](ops, n_lo, n_hi)[1])
+        decoupled = c_now[:, 0] - c_then[:, 0] - self.eps
+        coupled = self._coupled(now, then, forms, low, high)
+        ok = finite & torch.isfinite(forms.gens).flatten(1).all(-1) & torch.isfinite(forms.err).all(-1)
+        coupled = torch.where(ok, coupled, torch.full_like(coupled, -float("inf")))
+        return torch.where(finite, torch.fmax(decoupled, coupled), torch.full_like(decoupled, -float("inf")))
+
+    def _affine_successor(self, low: torch.Tensor, high: torch.Tensor) -> AffineForm:
+        return self.model.step(from_box(low, high), self.policy.action_forms(low, high), xp=affine_namespace())
+
+    def _coupled(self, now: LinearBounds, then: LinearBounds, nxt: AffineForm, low: torch.Tensor,
+                 high: torch.Tensor) -> torch.Tensor:
+        """C(s) >= a.s + c on S and C(s') <= a'.s' + c' on a box containing f(S), with s' = f(s) as affine
+        forms in s's symbols: g >= the minimum over the symbols of the difference of the two linear functions."""
         a, c = now.a_lo[:, 0], now.c_lo[:, 0]
         a2, c2 = then.a_hi[:, 0], then.c_hi[:, 0]
         mid, rad = (low + high) / 2, (high - low) / 2
@@ -254,19 +268,29 @@ class DecreaseCondition:
         err = (a2.abs() * nxt.err).sum(-1)
         mag = ((a.abs() * (mid.abs() + rad)).sum(-1) + c.abs() + (a2.abs() * (nxt.centre.abs() + nxt.radius)).sum(-1)
                + c2.abs() + self.eps)
-        lb = const - coef.abs().sum(-1) - err - now.slack[:, 0] - then.slack[:, 0] - ROUNDING * mag
+        return const - coef.abs().sum(-1) - err - now.slack[:, 0] - then.slack[:, 0] - ROUNDING * mag
+
+    def coupled_lower_bound(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+        """The coupled bound alone (for comparisons)."""
+        ops = self.cert.ops(self.task)
+        forms = self._affine_successor(low, high)
+        box = forms.interval()
+        finite = _finite(box) & torch.isfinite(forms.gens).flatten(1).all(-1) & torch.isfinite(forms.err).all(-1)
+        now, _ = linear_bounds(ops, low, high)
+        then, _ = linear_bounds(ops, torch.where(finite[:, None], box.lo, low), torch.where(finite[:, None], box.hi, high))
+        lb = self._coupled(now, then, forms, low, high)
         return torch.where(finite, lb, torch.full_like(lb, -float("inf")))
 
     def decoupled_lower_bound(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
-        """min over S of C - max over the interval successor box of C - eps_i."""
-        ops = self.cert.ops(self.task)
-        bound = BOUND_METHODS[self.bounds]
-        c_lo = bound(ops, low, high)[0][:, 0]
-        nxt = self.successor(low, high)
-        finite = torch.isfinite(nxt.lo).all(-1) & torch.isfinite(nxt.hi).all(-1)
+        """min over S of C - max over the interval successor box of C - eps_i (for comparisons)."""
+        c_lo = BOUND_METHODS[self.bounds](self.cert.ops(self.task), low, high)[0][:, 0]
+        return self._decoupled(c_lo, self.successor(low, high), low, high)
+
+    def _decoupled(self, c_lo: torch.Tensor, nxt: Interval, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+        finite = _finite(nxt)
         n_lo = torch.where(finite[:, None], nxt.lo, low)
         n_hi = torch.where(finite[:, None], nxt.hi, high)
-        c_hi = bound(ops, n_lo, n_hi)[1][:, 0]
+        c_hi = BOUND_METHODS[self.bounds](self.cert.ops(self.task), n_lo, n_hi)[1][:, 0]
         return torch.where(finite, c_lo - c_hi - self.eps, torch.full_like(c_lo, -float("inf")))
 
     def vacuous(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
@@ -292,6 +316,10 @@ class DecreaseCondition:
         return BoxProperty(self.lower_bound, self.surrogate, self.check, strict=True,
                            vacuous=self.vacuous if self.goal is not None else None,
                            name=f"condition 2 (task {self.task}, action: {self.policy.name})")
+
+
+def _finite(box: Interval) -> torch.Tensor:
+    return torch.isfinite(box.lo).all(-1) & torch.isfinite(box.hi).all(-1)
 
 
 def _torch_namespace():
