@@ -250,3 +250,44 @@ def test_cli_check_writes_report_counterexamples_and_plots(cert, oracle, model, 
         err = capsys.readouterr().err.strip()
         assert needle in err and len(err.splitlines()) == 1, (argv, err)
     assert not (tmp_path / "x").exists()
+
+
+def _litmus_module():
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "litmus.py"
+    spec = importlib.util.spec_from_file_location("litmus_bench", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses look their module up
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_litmus_auroc_matches_pairwise_definition():
+    auroc = _litmus_module().auroc
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        s = rng.integers(0, 5, size=30).astype(float)  # many ties
+        y = rng.random(30) < 0.4
+        pos, neg = s[y], s[~y]
+        want = np.mean([(a > b) + 0.5 * (a == b) for a in pos for b in neg])
+        assert auroc(s, y) == pytest.approx(want)
+    assert np.isnan(auroc([1.0, 2.0], [True, True]))
+
+
+def test_litmus_perturbed_replays_run_to_the_horizon(model, family, oracle):
+    lit = _litmus_module()
+    t = oracle[2 * 6]
+    same = lit.replay_with_continuation(model, family, t.states[0], t.actions, 6)
+    np.testing.assert_allclose(same.states, t.states)
+    assert_solved(same)
+    stuck = lit.replay_with_continuation(model, family, t.states[0], t.actions[:10], 6)
+    assert not stuck.solved and stuck.n_transitions == family.horizon(6)  # brakes, then stands until the horizon
+    short = lit.cut(stuck, t.n_transitions)
+    assert short.n_transitions == t.n_transitions and not short.solved
+
+
+def assert_solved(t):
+    assert t.solved and t.goal_mask[-1]

@@ -256,10 +256,9 @@ def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFa
         raise ValueError(f"threshold must be a percentage in [0, 100], got {threshold}")
     cert.check_input(ts)
     values = cert.values(ts, feed)
-    task_of_state = np.repeat(ts.task_index, ts.lengths)
-    bounds = cert.bounds(task_of_state)
+    bounds = cert.bounds(ts.task_index)
     if bounds is not None and values.size:
-        lo, hi = bounds
+        lo, hi = (np.repeat(x, ts.lengths) for x in bounds)
         bad = ~((values > lo) & (values < hi))
         if bad.any():
             j = int(np.flatnonzero(bad)[0])
@@ -269,7 +268,7 @@ def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFa
 
     state2, traj2 = ts.transition_index()
     checked2 = ~ts.goal_mask[state2] & ~ts.goal_mask[state2 + 1]
-    eps2 = cert.eps_of(ts.task_index[traj2])
+    eps2 = cert.eps_of(ts.task_index)[traj2]  # per trajectory, then per transition
     margin2 = np.where(checked2, values[state2] - values[state2 + 1] - eps2, np.nan)
 
     episode = episode_numbers(ts)
@@ -304,9 +303,15 @@ def per_task(r: CheckResult, family: TaskFamily) -> list[TaskCheck]:
     v1 = np.bincount(np.repeat(slot, ts.lengths)[r.violated1], minlength=m)
     v2 = np.bincount(t2[r.violated2], minlength=m)
     v3 = np.bincount(slot[r.to3][r.violated3], minlength=m)
+    # minimum margin: per trajectory over its contiguous transitions (reduceat), then per task
+    per_traj = np.full(len(ts), np.inf)
+    has = ts.lengths > 1
+    if has.any():
+        m2 = np.where(r.checked2, r.margin2, np.inf)
+        per_traj[has] = np.minimum.reduceat(m2, ts.action_offsets[:-1][has])
+    np.minimum.at(per_traj, r.to3, r.margin3)
     mins = np.full(m, np.inf)
-    np.minimum.at(mins, t2[r.checked2], r.margin2[r.checked2])
-    np.minimum.at(mins, slot[r.to3], r.margin3)
+    np.minimum.at(mins, slot, per_traj)
     out = []
     for i in tasks:
         n = pos[int(i)]

@@ -41,6 +41,9 @@ from certify.trajectories import TrajectorySet
 DELTA = 1e-6
 """How far the structured progress V stays from 0 and 1."""
 
+CHUNK = 1 << 16
+"""States per forward-pass block of an MLP certificate (bounded memory for large sets, cache-friendly)."""
+
 
 class CertificateError(CertifyError, ValueError):
     """A certificate cannot be built, trained, loaded or applied to the given data."""
@@ -192,9 +195,11 @@ class Certificate:
         task_of_state = np.repeat(ts.task_index, ts.lengths)
         x = torch.from_numpy(self.features(ts.states, task_of_state, self.family))
         with torch.inference_mode():
-            if not getattr(self.network, "sequential", False):
-                return self.network(x)
             out = torch.empty(x.shape[0])
+            if not getattr(self.network, "sequential", False):
+                for a in range(0, x.shape[0], CHUNK):
+                    out[a:a + CHUNK] = self.network(x[a:a + CHUNK])
+                return out
             for layout in sequence_layouts(ts, feed or self.feed):
                 batch = self.network(layout.gather(x))
                 out[torch.from_numpy(layout.index[layout.mask])] = batch[torch.from_numpy(layout.mask)]

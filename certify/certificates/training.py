@@ -114,6 +114,36 @@ class TrainingLog:
         return asdict(self)
 
 
+class Adam:
+    """Adam (Kingma and Ba 2015) over a list of parameters, without ``torch.optim``.
+
+    Constructing any ``torch.optim`` optimizer imports ``torch._dynamo`` (torch 2.13:
+    about 2 s, once per process), which would dominate ``certify train``.
+    """
+
+    def __init__(self, params, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
+        self.params = [p for p in params if p.requires_grad]
+        self.lr, (self.b1, self.b2), self.eps = lr, betas, eps
+        self.m = [torch.zeros_like(p) for p in self.params]
+        self.v = [torch.zeros_like(p) for p in self.params]
+        self.t = 0
+
+    def zero_grad(self) -> None:
+        for p in self.params:
+            p.grad = None
+
+    @torch.no_grad()
+    def step(self) -> None:
+        self.t += 1
+        c1, c2 = 1 - self.b1 ** self.t, 1 - self.b2 ** self.t
+        for p, m, v in zip(self.params, self.m, self.v, strict=True):
+            if p.grad is None:
+                continue
+            m.mul_(self.b1).add_(p.grad, alpha=1 - self.b1)
+            v.mul_(self.b2).addcmul_(p.grad, p.grad, value=1 - self.b2)
+            p.addcdiv_(m, (v / c2).sqrt_().add_(self.eps), value=-self.lr / c1)
+
+
 @contextmanager
 def torch_threads(n: int | None):
     """Run a block with ``n`` torch intra-op threads (None: leave as is), restoring the previous count."""
@@ -221,7 +251,7 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
                                 net(lay.gather(x))[torch.from_numpy(lay.mask)])
         return out
 
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr or DEFAULT_LR[model])
+    opt = Adam(net.parameters(), lr=cfg.lr or DEFAULT_LR[model])
     log = TrainingLog(seed=seed, transitions=int(first.size), pairs=int(last3.size))
     net.train()
     t0 = time.perf_counter()

@@ -1,0 +1,312 @@
+"""The litmus measurement behind the paper's RQ1 and RQ2 on Car-Parking.
+
+Certificates are trained on oracle trajectories of the training tasks 0..4 (both
+parameterizations x both networks x ``--seeds`` seeds) and checked on a test set
+of tasks 5..19 made of
+
+- ``oracle``: oracle trajectories (should pass: few violations);
+- ``perturbed s``: the oracle's actions replayed open loop with Gaussian noise of
+  standard deviation s added (clipped to the action box); where the noisy replay
+  has neither reached the goal nor violated a constraint when the oracle's actions
+  run out, it continues braking (steering straight) until goal entry, a violation
+  or the task's horizon, as an episode of an agent would: some solve, some fail;
+- ``controls``: the actions of a task-4 oracle trajectory replayed from the test
+  starts, then braking until the horizon (a memorized training solution: fails);
+- ``random``: uniform random actions (fails).
+
+Printed per certificate kind (mean and min..max over seeds): training violation
+%, violation % per kind of test trajectory, the AUROC of a trajectory's violation
+% as a detector of failed trajectories (all test trajectories), the same for near
+misses (the perturbed trajectories cut at their oracle's length, failed = not in
+the goal by then), the share of failed trajectories without any violation, and
+the oracle violation % by test task index. Because Car-Parking has obstacles, a
+failure can be a collision that ends the episode while every transition before it
+made certificate progress; Definition 3.2 does not see constraints, so the
+AUROCs are also printed with the collision-ended failures left out ("no crash"). Each kind is checked as its own
+trajectory set (condition 3 pairs tasks i, i+1 of the same episode within a kind).
+
+The oracle is a function argument / flag (``--oracle``): ``casadi`` (default,
+``planners``: multiple shooting, replay-verified), ``ompl``, or ``path-follower``
+(the scripted closed-loop ``ParkingPathFollower``).
+
+    python benchmarks/litmus.py [--oracle casadi] [--seeds 3] [--episodes 2] [--json out.json]
+    python benchmarks/litmus.py --quick         # one seed, one test episode per task, two noise levels
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+# run as a script, this file's folder comes first on sys.path and its name would shadow the package
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+import certify  # noqa: E402
+from certify.certificates import train_certificate  # noqa: E402
+from certify.policies import ParkingPathFollower, RandomPolicy  # noqa: E402
+from certify.rollout import rollout  # noqa: E402
+from certify.trajectories import Trajectory, TrajectorySet  # noqa: E402
+from verifiers.empirical import check  # noqa: E402
+
+# --- oracle sources -----------------------------------------------------------------------------
+
+OracleSource = Callable[[object, list[int], int, int], TrajectorySet]
+"""(model, task indices, episodes, seed) -> solving trajectories."""
+
+
+def planner_oracle(name: str) -> OracleSource:
+    def make(model, tasks, episodes, seed):
+        from planners import get_planner, plan_tasks
+
+        ts, results = plan_tasks(get_planner(name, model), model, tasks, episodes, seed)
+        unsolved = [r for r in results if not r.result.success]
+        if unsolved:
+            print(f"  oracle {name}: {len(unsolved)} of {len(results)} (task, episode) pairs unsolved, left out")
+        return ts
+
+    return make
+
+
+def follower_oracle(model, tasks, episodes, seed):
+    return rollout(model, ParkingPathFollower(model), tasks, episodes=episodes, seed=seed,
+                   meta={"policy": "path-follower"})
+
+
+ORACLES: dict[str, OracleSource] = {
+    "casadi": planner_oracle("casadi"),
+    "ompl": planner_oracle("ompl"),
+    "path-follower": follower_oracle,
+}
+
+
+# --- test trajectories ----------------------------------------------------------------------------
+
+def brake(model, s: np.ndarray) -> np.ndarray:
+    """Car-Parking: decelerate towards standstill, steering straight."""
+    p = model.params
+    return np.array([np.clip(-s[3] / (p.accel_max * p.dt), -1.0, 1.0), 0.0])
+
+
+def replay_with_continuation(model, family, start, actions, i, max_steps: int | None = None) -> Trajectory:
+    """Replay ``actions`` from ``start`` until goal entry, a violation or the horizon, braking once they run out."""
+    task = family.task(i)
+    horizon = task.horizon if max_steps is None else max_steps
+    s = np.asarray(start, float)
+    states, acts = [s], []
+    solved = bool(task.goal.contains(s))
+    t = 0
+    while not solved and t < horizon:
+        a = model.clip_action(actions[t]) if t < len(actions) else brake(model, s)
+        s = model.step(s, a)
+        states.append(s)
+        acts.append(a)
+        t += 1
+        if model.violates(s):
+            break
+        solved = bool(task.goal.contains(s))
+    states = np.array(states)
+    goal = task.goal.contains(states)
+    violated = bool(model.violates(states[-1])) if len(states) > 1 else False
+    return Trajectory(states, np.array(acts).reshape(-1, model.action_dim), i, bool(goal[-1] and not violated), goal)
+
+
+def cut(t: Trajectory, n_transitions: int) -> Trajectory:
+    """The trajectory cut after ``n_transitions`` steps (solved only if it is in the goal by then).
+
+    Replays stop at goal entry, so a trajectory longer than ``n_transitions`` was not in the goal by then.
+    """
+    if t.n_transitions <= n_transitions:
+        return t
+    return Trajectory(t.states[:n_transitions + 1], t.actions[:n_transitions], t.task_index, False,
+                      t.goal_mask[:n_transitions + 1])
+
+
+@dataclass
+class TestSet:
+    kinds: dict[str, TrajectorySet]
+    near_miss: dict[str, TrajectorySet]
+
+
+def build_test_set(model, family, oracle_test: TrajectorySet, oracle_train: TrajectorySet, noise: list[float],
+                   episodes: int, seed: int) -> TestSet:
+    meta = oracle_test.meta
+    kinds = {"oracle": oracle_test}
+    near = {}
+    rng = np.random.default_rng([seed, 7])
+    for sigma in noise:
+        full, short = [], []
+        for t in oracle_test:
+            noisy = t.actions + sigma * rng.standard_normal(t.actions.shape)
+            p = replay_with_continuation(model, family, t.states[0], noisy, t.task_index)
+            full.append(p)
+            short.append(cut(p, t.n_transitions))
+        kinds[f"perturbed {sigma:g}"] = TrajectorySet.from_trajectories(full, meta)
+        near[f"perturbed {sigma:g}"] = TrajectorySet.from_trajectories(short, meta)
+    last_train = oracle_train[int(np.flatnonzero(oracle_train.task_index == oracle_train.task_index.max())[0])]
+    controls = [replay_with_continuation(model, family, t.states[0], last_train.actions, t.task_index)
+                for t in oracle_test]
+    kinds["controls"] = TrajectorySet.from_trajectories(controls, meta)
+    kinds["random"] = rollout(model, RandomPolicy(model.action_dim, seed=seed), family.test_indices,
+                              episodes=episodes, seed=seed + 100)
+    return TestSet(kinds, near)
+
+
+# --- metrics -----------------------------------------------------------------------------------------
+
+def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
+    """P(score of a positive > score of a negative), ties counting one half (NaN without both classes)."""
+    scores, positive = np.asarray(scores, float), np.asarray(positive, bool)
+    n_pos, n_neg = int(positive.sum()), int((~positive).sum())
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    order = np.argsort(scores, kind="mergesort")
+    ranks = np.empty(scores.size)
+    sorted_scores = scores[order]
+    # average ranks over ties
+    _, first, counts = np.unique(sorted_scores, return_index=True, return_counts=True)
+    avg = first + (counts - 1) / 2.0 + 1.0
+    ranks[order] = np.repeat(avg, counts)
+    return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
+
+
+def crashed(model, ts: TrajectorySet) -> np.ndarray:
+    """Whether each trajectory ends in a state that violates the constraints (a collision ended it)."""
+    last = ts.state_offsets[1:] - 1
+    return model.violates(ts.states[last]) if len(ts) else np.zeros(0, bool)
+
+
+def evaluate(cert, model, family, train: TrajectorySet, tests: TestSet) -> dict:
+    """Violation % per kind, AUROCs (all failures; failures not ended by a collision), per-task oracle numbers."""
+    out: dict = {"train_violation_pct": check(cert, train, family).violation_pct, "kinds": {}}
+    scores, failed, crash = [], [], []
+    for kind, ts in tests.kinds.items():
+        r = check(cert, ts, family)
+        out["kinds"][kind] = {"violation_pct": r.violation_pct, "solved_pct": 100.0 * float(ts.solved.mean()),
+                              "trajectories": len(ts)}
+        scores.append(r.trajectory_violation_pct)
+        failed.append(~ts.solved)
+        crash.append(crashed(model, ts))
+        if kind == "oracle":
+            out["oracle_by_task"] = {t.index: t.violation_pct for t in r.tasks}
+        zero = r.trajectory_violations == 0
+        out["kinds"][kind]["failed_without_violation"] = int(np.sum(zero & ~ts.solved))
+    s, f, c = np.concatenate(scores), np.concatenate(failed), np.concatenate(crash)
+    out["auroc"] = auroc(s, f)
+    out["auroc_no_crash"] = auroc(s[~c], f[~c])
+    out["failed"], out["crashed"] = int(f.sum()), int(c.sum())
+    out["failed_without_violation_pct"] = 100.0 * float(np.mean(s[f] == 0)) if f.any() else float("nan")
+    nf_ = f & ~c
+    out["no_crash_failed_without_violation_pct"] = 100.0 * float(np.mean(s[nf_] == 0)) if nf_.any() else float("nan")
+    ns, nf, nc = [], [], []
+    for ts in tests.near_miss.values():
+        r = check(cert, ts, family)
+        ns.append(r.trajectory_violation_pct)
+        nf.append(~ts.solved)
+        nc.append(crashed(model, ts))
+    if ns:
+        s, f, c = np.concatenate(ns), np.concatenate(nf), np.concatenate(nc)
+        out["near_miss_auroc"], out["near_miss_auroc_no_crash"] = auroc(s, f), auroc(s[~c], f[~c])
+        out["near_miss_failed"], out["near_miss_crashed"] = int(f.sum()), int(c.sum())
+    return out
+
+
+def fmt(values: list[float], pct: bool = False) -> str:
+    v = np.asarray(values, float)
+    if np.all(np.isnan(v)):
+        return "n/a"
+    m, lo, hi = np.nanmean(v), np.nanmin(v), np.nanmax(v)
+    d = 1 if pct else 2
+    return f"{m:.{d}f}" if lo == hi else f"{m:.{d}f} ({lo:.{d}f}-{hi:.{d}f})"
+
+
+def table(header: list[str], rows: list[list[str]]) -> None:
+    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=True)]
+    for row in [header] + rows:
+        print("  ".join(str(x).rjust(w) for x, w in zip(row, widths, strict=True)))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--oracle", default="casadi", choices=sorted(ORACLES), help="source of oracle trajectories")
+    ap.add_argument("--seeds", type=int, default=3, help="certificate seeds per kind")
+    ap.add_argument("--episodes", type=int, default=2, help="test episodes per test task")
+    ap.add_argument("--train-episodes", type=int, default=3, help="oracle episodes per training task")
+    ap.add_argument("--noise", default="0.005,0.01,0.02,0.05", help="perturbation levels (action noise std)")
+    ap.add_argument("--kinds", default="structured-mlp,structured-lstm,paper-mlp,paper-lstm",
+                    help="certificates: PARAM-NET[:FEED], e.g. paper-lstm:concatenated (the paper's LSTM feeding)")
+    ap.add_argument("--seed", type=int, default=0, help="seeds the starts and the noise")
+    ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
+    ap.add_argument("--quick", action="store_true", help="1 seed, 1 test episode, noise 0.01,0.05")
+    args = ap.parse_args()
+    if args.quick:
+        args.seeds, args.episodes, args.train_episodes, args.noise = 1, 1, 2, "0.01,0.05"
+    torch.set_num_threads(1)
+    noise = [float(x) for x in args.noise.split(",")]
+    model = certify.make_model("parking")
+    family = model.family()
+    source = ORACLES[args.oracle]
+    t0 = time.perf_counter()
+    train = source(model, family.train_indices, args.train_episodes, args.seed)
+    test_oracle = source(model, family.test_indices, args.episodes, args.seed + 1)
+    tests = build_test_set(model, family, test_oracle, train, noise, args.episodes, args.seed + 2)
+    built = time.perf_counter() - t0
+    print(f"Car-Parking litmus; oracle {args.oracle}: {len(train)} training trajectories (tasks "
+          f"{family.train_indices[0]}..{family.train_indices[-1]}), test set built in {built:.0f} s:")
+    for kind, ts in tests.kinds.items():
+        print(f"  {kind:<15} {len(ts):>4} trajectories, {100 * ts.solved.mean():5.1f} % solved")
+    nm = np.concatenate([ts.solved for ts in tests.near_miss.values()])
+    print(f"  near misses     {nm.size:>4} trajectories, {100 * nm.mean():5.1f} % solved by the oracle's length")
+
+    results: dict[str, list[dict]] = {}
+    for kind in args.kinds.split(","):
+        name, _, feed = kind.partition(":")
+        param, net = name.split("-")
+        for seed in range(args.seeds):
+            t1 = time.perf_counter()
+            cert, log = train_certificate(train, family, model=net, param=param, seed=seed, feed=feed or "single")
+            res = evaluate(cert, model, family, train, tests)
+            res.update(seed=seed, train_seconds=log.seconds, epochs=log.epochs, converged=log.converged,
+                       train_violations=log.violations)
+            results.setdefault(kind, []).append(res)
+            print(f"  {kind} seed {seed}: {log.epochs} epochs, {log.seconds:.1f} s, training violations "
+                  f"{log.violations}; evaluated in {time.perf_counter() - t1:.1f} s")
+
+    kinds = list(tests.kinds)
+    print("\nviolation % by kind of test trajectory (mean over seeds, min-max in brackets)")
+    table(["certificate", "train"] + kinds,
+          [[kind, fmt([r["train_violation_pct"] for r in runs], True)]
+           + [fmt([r["kinds"][k]["violation_pct"] for r in runs], True) for k in kinds]
+           for kind, runs in results.items()])
+    r0 = next(iter(results.values()))[0]
+    print(f"\ndetection of failed trajectories by violation % ({r0['failed']} failed, {r0['crashed']} of them ended "
+          f"by a collision; near misses: {r0.get('near_miss_failed', 0)} failed, {r0.get('near_miss_crashed', 0)} "
+          f"by a collision). 'no crash': failures ended by a collision left out")
+    table(["certificate", "AUROC", "AUROC no crash", "near-miss AUROC", "near-miss no crash",
+           "failed w/o viol. %", "no-crash failed w/o viol. %"],
+          [[kind] + [fmt([r.get(key, np.nan) for r in runs], pct=key.endswith("pct"))
+                     for key in ("auroc", "auroc_no_crash", "near_miss_auroc", "near_miss_auroc_no_crash",
+                                 "failed_without_violation_pct", "no_crash_failed_without_violation_pct")]
+           for kind, runs in results.items()])
+
+    print("\noracle violation % by test task index (mean over seeds)")
+    idx = family.test_indices
+    print("certificate".ljust(16) + "".join(f"{i:>6}" for i in idx))
+    for kind, runs in results.items():
+        print(kind.ljust(16) + "".join(f"{np.mean([r['oracle_by_task'].get(i, np.nan) for r in runs]):>6.1f}"
+                                       for i in idx))
+    if args.json:
+        args.json.write_text(json.dumps({"oracle": args.oracle, "args": vars(args) | {"json": str(args.json)},
+                                         "results": results}, indent=1, default=float))
+        print(f"\nwrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
