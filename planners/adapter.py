@@ -23,8 +23,9 @@ start distribution), which is enough for obstacle-free problems.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

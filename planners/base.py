@@ -94,7 +94,8 @@ def verify_plan(model: EnvModel, start: np.ndarray, actions: np.ndarray, task: R
         return Verification(False, None, f"replay of {len(taken)} steps does not reach the goal region")
     steps = len(states) - 1
     if steps > task.horizon:
-        return Verification(False, None, f"replay reaches the goal after {steps} steps, beyond the horizon {task.horizon}")
+        return Verification(False, None,
+                            f"replay reaches the goal after {steps} steps, beyond the horizon {task.horizon}")
     goal_mask = np.asarray(task.goal.contains(states), dtype=bool)
     traj = Trajectory(states=states, actions=taken.reshape(-1, model.action_dim), task_index=task.index,
                       solved=True, goal_mask=goal_mask)
@@ -130,8 +131,12 @@ class Planner(ABC):
         return asdict(self.settings) if is_dataclass(self.settings) else dict(self.settings or {})
 
     def describe(self) -> dict:
-        """Name and settings, for metadata."""
-        return {"planner": self.name, "settings": self.settings_dict()}
+        """Name, settings and the environment adapter's description, for metadata."""
+        out = {"planner": self.name, "settings": self.settings_dict()}
+        adapter = getattr(self, "adapter", None)
+        if adapter is not None:
+            out["adapter"] = adapter.describe()
+        return out
 
     def plan(self, start: np.ndarray, task: ReachTask, seed: int = 0) -> PlanResult:
         """Plan ``task`` from ``start`` (seeded); verify every candidate by replay; never return an unverified one."""

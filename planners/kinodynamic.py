@@ -29,6 +29,7 @@ from certify.envs.base import EnvModel
 from certify.tasks import ReachTask
 from planners.adapter import PlanningAdapter, adapter_for, goal_box
 from planners.base import Candidate, Planner, SearchOutcome, make_settings
+from planners.scalar import scalar_step
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,8 @@ class KinodynamicSettings:
         min_steps, max_steps: bounds of a control's duration, in env steps.
         time_weight: the elapsed-time coordinate is t * dt * time_weight (its weight in RRT's metric).
         goal_probes: goal states sampled before planning; if all violate the constraints, fail at once.
+        scalar_dynamics: propagate with ``model.step`` over Python floats (``planners.scalar``; about 8x
+            faster, equal to numpy up to rounding, checked on probes) instead of numpy; replay decides either way.
     """
 
     time_limit: float = 30.0
@@ -49,6 +52,7 @@ class KinodynamicSettings:
     max_steps: int = 10
     time_weight: float = 0.1
     goal_probes: int = 256
+    scalar_dynamics: bool = True
 
     def __post_init__(self) -> None:
         if self.time_limit <= 0:
@@ -120,26 +124,30 @@ class OmplPlanner(Planner):
         si = ss.getSpaceInformation()
         counts = {"propagations": 0, "validity_checks": 0, "exact_checks": 0}
 
-        def read(state) -> np.ndarray:
-            return np.array([state[k] for k in range(d)], dtype=np.float64)
+        fast_step = scalar_step(model, lo, hi) if st.scalar_dynamics else None
+        if fast_step is None:
+            def step(x: list, a: list) -> list:
+                return model.step(np.asarray(x, dtype=np.float64), np.asarray(a, dtype=np.float64)).tolist()
+        else:
+            step = fast_step
 
         def valid(state) -> bool:
             counts["validity_checks"] += 1
             if not space.satisfiesBounds(state):
                 return False
-            x = read(state)
+            x = [state[k] for k in range(d)]
             if adapter.certainly_valid(x):
                 return True
             counts["exact_checks"] += 1
-            return not bool(model.violates(x))
+            return not bool(model.violates(np.asarray(x, dtype=np.float64)))
 
         def propagate(state, control, duration, result) -> None:
             counts["propagations"] += 1
-            x = read(state)
-            a = np.array([control[k] for k in range(m)], dtype=np.float64)
+            x = [state[k] for k in range(d)]
+            a = [control[k] for k in range(m)]
             n = int(round(duration / dt))
             for _ in range(n):
-                x = model.step(x, a)
+                x = step(x, a)
             for k in range(d):
                 result[k] = float(x[k])
             result[d] = state[d] + n * tau_step
@@ -159,12 +167,12 @@ class OmplPlanner(Planner):
         planner.setGoalBias(st.goal_bias)
         ss.setPlanner(planner)
         status = ss.solve(float(st.time_limit))
-        info = {"status": str(status), **counts}
+        info = {"status": str(status), "dynamics": "numpy" if fast_step is None else "python floats", **counts}
         if not ss.haveExactSolutionPath():
             return SearchOutcome([], f"RRT found no exact solution within {st.time_limit:g} s ({status})", info)
         path = ss.getSolutionPath()
         actions = []
-        for control, duration in zip(path.getControls(), path.getControlDurations()):
+        for control, duration in zip(path.getControls(), path.getControlDurations(), strict=True):
             a = [control[k] for k in range(m)]
             actions.extend([a] * int(round(duration / dt)))
         actions = np.asarray(actions, dtype=np.float64).reshape(-1, m)
@@ -186,11 +194,24 @@ def _goal_class():
             # i.e. exactly task.goal.contains
             self.setThreshold(math.ulp(0.0))
             self._goal, self._d = task.goal, d
+            box = goal_box(task)
+            self._center, self._half, self._angular = box.center.tolist(), box.half_width.tolist(), set(box.angular)
             self._low, self._high, self._tau_max, self._rng = low, high, tau_max, rng
 
         def distanceGoal(self, state) -> float:
+            """Distance to the goal box in plain floats; 0 only where ``task.goal.contains`` agrees."""
+            excess2 = 0.0
+            for k in range(self._d):
+                off = state[k] - self._center[k]
+                if k in self._angular:
+                    off = (off + math.pi) % (2 * math.pi) - math.pi
+                e = abs(off) - self._half[k]
+                if e > 0.0:
+                    excess2 += e * e
+            if excess2 > 0.0:
+                return math.sqrt(excess2)
             x = np.array([state[k] for k in range(self._d)], dtype=np.float64)
-            return float(self._goal.distance(x))
+            return 0.0 if bool(self._goal.contains(x)) else 1e-300
 
         def sampleGoal(self, state) -> None:
             x = self._rng.uniform(self._low, self._high)

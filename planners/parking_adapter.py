@@ -49,9 +49,11 @@ class ParkingAdapter(PlanningAdapter):
         p = model.params
         self._half = (p.car_length / 2, p.car_width / 2)
         self._obstacles = model.obstacles()
-        corners = np.stack([ob.corners() for ob in self._obstacles])
-        self._obstacle_aabb = [(float(c[:, 0].min()), float(c[:, 0].max()), float(c[:, 1].min()), float(c[:, 1].max()))
-                               for c in corners]
+        self._obstacle_corners = [[(float(u), float(v)) for u, v in ob.corners()] for ob in self._obstacles]
+        self._obstacle_aabb = [(min(xs), max(xs), min(ys), max(ys))
+                               for xs, ys in (zip(*cs, strict=True) for cs in self._obstacle_corners)]
+        self._obstacle_axes = [((math.cos(ob.theta), math.sin(ob.theta)), (-math.sin(ob.theta), math.cos(ob.theta)))
+                               for ob in self._obstacles]
 
     def state_bounds(self, start: np.ndarray, task: ReachTask) -> tuple[np.ndarray, np.ndarray]:
         p = self.model.params
@@ -106,21 +108,37 @@ class ParkingAdapter(PlanningAdapter):
         return np.asarray(actions, float).reshape(-1, self.model.action_dim)
 
     # --- sampling planner -----------------------------------------------------------------
-    def certainly_valid(self, state: np.ndarray) -> bool:
-        """Axis-aligned bounding box of the car clear of the road limits and of every parked car's box."""
+    def certainly_valid(self, state) -> bool:
+        """Road limits, then per parked car bounding boxes or separating axes, in floats with 1e-9 clearance: sound."""
         p = self.model.params
         x, y, th = float(state[0]), float(state[1]), float(state[2])
         hl, hw = self._half
-        c, s = abs(math.cos(th)), abs(math.sin(th))
-        ex, ey = hl * c + hw * s, hl * s + hw * c
+        c, s = math.cos(th), math.sin(th)
+        ey = hl * abs(s) + hw * abs(c)
         eps = 1e-9
         if y - ey <= p.curb_y + eps or y + ey >= p.road_edge_y - eps:
             return False
-        for x0, x1, y0, y1 in self._obstacle_aabb:
-            if not (x + ex < x0 - eps or x - ex > x1 + eps or y + ey < y0 - eps or y - ey > y1 + eps):
+        ex = hl * abs(c) + hw * abs(s)
+        car = None
+        for (x0, x1, y0, y1), obstacle, axes_ob in zip(self._obstacle_aabb, self._obstacle_corners,
+                                                       self._obstacle_axes, strict=True):
+            if x + ex < x0 - eps or x - ex > x1 + eps or y + ey < y0 - eps or y - ey > y1 + eps:
+                continue  # bounding boxes apart: the common case, far from the parked cars
+            if car is None:
+                car = [(x + sl * hl * c - sw * hw * s, y + sl * hl * s + sw * hw * c)
+                       for sl, sw in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+            if not any(_separated(car, obstacle, axis, eps) for axis in ((c, s), (-s, c), *axes_ob)):
                 return False
         return True
 
     def describe(self) -> dict:
         return {"adapter": type(self).__name__, "n_circles": self.n_circles, "margin": self.margin,
                 "x_margin": self.x_margin, "max_heading": self.max_heading}
+
+
+def _separated(a: list, b: list, axis: tuple[float, float], eps: float) -> bool:
+    """Whether the projections of corner lists ``a`` and ``b`` on ``axis`` are apart by more than ``eps``."""
+    ux, uy = axis
+    pa = [ux * px + uy * py for px, py in a]
+    pb = [ux * px + uy * py for px, py in b]
+    return max(pa) < min(pb) - eps or max(pb) < min(pa) - eps

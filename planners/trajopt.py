@@ -26,10 +26,7 @@ workspace box are variable bounds).
 from __future__ import annotations
 
 import math
-import os
-from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Iterator
 
 import numpy as np
 
@@ -90,24 +87,6 @@ class _Solver:
     n_constraints: int
 
 
-@contextmanager
-def _quiet_fd() -> Iterator[None]:
-    """Silence the C-level stdout (IPOPT's banner ignores print_level)."""
-    try:
-        fd = os.dup(1)
-    except OSError:  # no real stdout
-        yield
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        yield
-    finally:
-        os.dup2(fd, 1)
-        os.close(fd)
-        os.close(devnull)
-
-
 class CasadiPlanner(Planner):
     """Direct multiple shooting with IPOPT (see the module docstring)."""
 
@@ -144,8 +123,7 @@ class CasadiPlanner(Planner):
         opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
                 "ipopt.max_iter": int(self.settings.max_iter), "ipopt.tol": float(self.settings.tol),
                 "ipopt.max_cpu_time": float(self.settings.max_cpu_time)}
-        with _quiet_fd():
-            solver = ca.nlpsol(f"ms{n}", "ipopt", nlp, opts)
+        solver = ca.nlpsol(f"ms{n}", "ipopt", nlp, opts)  # silent: print_level 0 and sb (no banner)
         built = _Solver(n, solver, n_path)
         self._solvers[n] = built
         return built
@@ -172,11 +150,10 @@ class CasadiPlanner(Planner):
         n_gap = d * n
         lbg = np.concatenate([np.zeros(n_gap), np.zeros(built.n_constraints)])
         ubg = np.concatenate([np.zeros(n_gap), np.full(built.n_constraints, np.inf)])
-        with _quiet_fd():
-            sol = built.solver(x0=np.concatenate([X0.ravel(order="F"), U0.ravel(order="F")]),
-                               lbx=np.concatenate([xl.ravel(order="F"), ul.ravel(order="F")]),
-                               ubx=np.concatenate([xu.ravel(order="F"), uu.ravel(order="F")]),
-                               lbg=lbg, ubg=ubg)
+        sol = built.solver(x0=np.concatenate([X0.ravel(order="F"), U0.ravel(order="F")]),
+                           lbx=np.concatenate([xl.ravel(order="F"), ul.ravel(order="F")]),
+                           ubx=np.concatenate([xu.ravel(order="F"), uu.ravel(order="F")]),
+                           lbg=lbg, ubg=ubg)
         stats = built.solver.stats()
         status = str(stats.get("return_status", "unknown"))
         info = {"status": status, "steps": n, "iterations": int(stats.get("iter_count", -1))}
@@ -188,7 +165,7 @@ class CasadiPlanner(Planner):
 
     def _initial_guess(self, start, task, n, actions, states) -> tuple[np.ndarray, np.ndarray]:
         """Guess (X (d, N+1), U (m, N)): the given actions simulated (padded with zeros), else a straight line."""
-        d, m = self.model.state_dim, self.model.action_dim
+        m = self.model.action_dim
         if actions is not None and len(actions) > 0:
             U = np.zeros((n, m))
             k = min(n, len(actions))
@@ -251,6 +228,3 @@ class CasadiPlanner(Planner):
             if bool(task.goal.contains(x)):
                 return k + 1
         return None
-
-    def describe(self) -> dict:
-        return {**super().describe(), "adapter": self.adapter.describe()}

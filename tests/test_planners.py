@@ -10,13 +10,17 @@ import numpy as np
 import pytest
 
 import certify
+from certify.arrays import NUMPY
 from certify.cli import main
+from certify.envs.base import EnvModel
 from certify.errors import UnknownNameError
-from certify.tasks import start_states
+from certify.tasks import BoxRegion, TaskFamily, UniformBox, start_states
 from certify.trajectories import TrajectorySet
+from planners import adapter as adapter_module
 from planners import get_planner, plan_tasks, planner_names, verify_plan
 from planners.adapter import PlanningAdapter, adapter_for
 from planners.base import Candidate, Planner, SearchOutcome
+from planners.scalar import scalar_step
 
 
 @pytest.fixture(scope="module")
@@ -193,7 +197,27 @@ def test_parking_constraints_are_conservative(model):
     assert not model.violates(states[feasible]).any()
     sure = np.array([adapter.certainly_valid(s) for s in states])
     assert sure.sum() > 200
-    assert not model.violates(states[sure]).any()
+    assert not model.violates(states[sure]).any()  # sound
+    np.testing.assert_array_equal(sure, ~model.violates(states))  # and tight (separating axes, 1e-9 clearance)
+
+
+def test_scalar_dynamics_match_numpy_or_are_refused(model, family):
+    lo, hi = adapter_for(model).state_bounds(np.array([-20.0, 2.5, 0.0, 0.0]), family.task(4))
+    step = scalar_step(model, lo, hi)
+    assert step is not None
+    rng = np.random.default_rng(1)
+    for s, a in zip(rng.uniform(lo, hi, (50, 4)), rng.uniform(-1, 1, (50, 2)), strict=True):
+        np.testing.assert_allclose(step(s.tolist(), a.tolist()), model.step(s, a), rtol=0, atol=1e-12)
+
+    class ArrayOnly(_PointMass):
+        def step(self, state, action, xp=NUMPY):  # numpy only: ellipsis indexing
+            pos, vel = state[..., :2], state[..., 2:]
+            return np.concatenate([pos + self.dt * vel, vel + self.dt * np.asarray(action)], axis=-1)
+
+    assert scalar_step(ArrayOnly(), -np.ones(4), np.ones(4)) is None
+    planner = get_planner("ompl", ArrayOnly(), time_limit=0.3)
+    res = planner.plan(np.zeros(4), ArrayOnly().family().task(0), seed=0)
+    assert res.info["dynamics"] == "numpy"  # fell back to the numpy step
 
 
 def test_unregistered_models_get_the_generic_adapter(model):
@@ -202,6 +226,50 @@ def test_unregistered_models_get_the_generic_adapter(model):
 
     adapter = adapter_for(Other())
     assert type(adapter) is PlanningAdapter and adapter.constraints(None) == []
+
+
+class _PointMass(EnvModel):
+    """A toy double integrator in the plane with a wall at x = 3: planners must plug it in without parking code."""
+
+    name = "toy-point-mass"
+    env_id = "none"
+    state_dim, action_dim, dt = 4, 2, 0.1
+    action_low, action_high = -np.ones(2), np.ones(2)
+
+    def step(self, state, action, xp=NUMPY):
+        x, y, vx, vy = xp.unstack(state)
+        ax, ay = xp.unstack(action)
+        return xp.stack([x + vx * self.dt, y + vy * self.dt, vx + ax * self.dt, vy + ay * self.dt])
+
+    def violates(self, states):
+        return np.asarray(states)[..., 0] >= 3.0
+
+    def observe(self, states):
+        return np.asarray(states, np.float32)
+
+    def family(self):
+        goal = BoxRegion(center=(2.0, 1.0, 0.0, 0.0), half_width=(0.2, 0.2, 0.3, 0.3))
+        return TaskFamily("toy", goal, UniformBox((0.0, 0.0, 0.0, 0.0), (0.1, 0.1, 0.0, 0.0)),
+                          lambda g: g, lambda e: e, lambda i: 60, 1, 2)
+
+
+class _WallAdapter(PlanningAdapter):
+    """The toy's wall as an optimizer constraint (x <= 2.9)."""
+
+    def constraints(self, state):
+        return [2.9 - state[0]]
+
+
+@pytest.mark.parametrize("name", ["casadi", "ompl"])
+def test_a_new_environment_plugs_in_through_an_adapter(name, monkeypatch):
+    monkeypatch.setitem(adapter_module._ADAPTERS, _PointMass.name, _WallAdapter)
+    toy = _PointMass()
+    assert isinstance(adapter_for(toy), _WallAdapter)
+    planner = get_planner(name, toy, **({"time_limit": 30.0} if name == "ompl" else {}))
+    ts, results = plan_tasks(planner, toy, [0], episodes=2, seed=0)
+    assert len(ts) == 2, [r.result.reason for r in results]
+    for r in results:
+        assert_solves(toy, toy.family().task(0), r.start, r.result.trajectory)
 
 
 # --- registry and batch planning ------------------------------------------------------------------------
@@ -228,7 +296,7 @@ def test_plan_tasks_uses_the_agents_start_states(model, family, casadi, tmp_path
     assert len(ts) == 4 and ts.solved.all() and list(ts.task_index) == [0, 0, 2, 2]
     assert ts.meta["planner"] == "casadi" and ts.meta["settings"]["warm_start"] == "policy"
     assert ts.meta["unsolved"] == [] and ts.meta["seed"] == 4
-    for traj, r in zip(ts, results):
+    for traj, r in zip(ts, results, strict=True):
         np.testing.assert_array_equal(traj.states[0], r.start)
     loaded = TrajectorySet.load(ts.save(tmp_path / "oracle.npz"))
     np.testing.assert_array_equal(loaded.states, ts.states)

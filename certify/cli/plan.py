@@ -7,7 +7,6 @@ Exit status: 0 when every (task, episode) pair was solved, 1 when some were not
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 from rich.table import Table
@@ -60,8 +59,8 @@ def plan_command(
     tasks: str = typer.Option("0-4", "--tasks", help="task indices, e.g. 0-19 or 0,2,4"),
     episodes: int = typer.Option(1, "--episodes", help="start states per task"),
     seed: int = typer.Option(0, "--seed", help="seeds the start states and the planner"),
-    settings: List[str] = typer.Option([], "--set", help="planner setting KEY=VALUE (repeatable), e.g. time_limit=10"),
-    output: Optional[Path] = typer.Option(None, "-o", "--output", help="write the solved trajectories (.npz) here"),
+    settings: list[str] = typer.Option([], "--set", help="planner setting KEY=VALUE (repeatable)"),  # noqa: B008
+    output: Path | None = typer.Option(None, "-o", "--output", help="write the solved trajectories (.npz) here"),  # noqa: B008
 ) -> None:
     """Plan oracle trajectories for tasks of an environment's family; print per task: solved, steps, time."""
     from certify.envs import make_model
