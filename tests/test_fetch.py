@@ -143,3 +143,10 @@ def test_stock_sb3_her_agent_runs_on_the_family(tmp_path, fetch):
                      seed=0, n_envs=3)
     assert len(ts) == 3 and ts.state_dim == 8 and ts.action_dim == 4
     assert (ts.lengths <= 51).all() and np.isfinite(ts.states).all()
+
+
+def test_rollout_any_goes_through_the_simulator_for_fetch(fetch):
+    from certify.envs.mujoco_rollout import rollout_any
+
+    ts = rollout_any(fetch, greedy, [3], episodes=1, seed=0, n_envs=1)
+    assert ts.meta["producer"] == "certify.envs.mujoco_rollout" and ts.solved.all()

@@ -221,3 +221,10 @@ def test_scalar_clearance_equals_vectorized(reacher):
     states = random_states(reacher, 500, seed=5)
     scalar = np.array([reacher.clearance_of(*s[2:5]) for s in states])
     np.testing.assert_allclose(scalar, reacher.clearance(states), atol=1e-12)
+
+
+def test_rollout_any_uses_the_exact_batched_rollout(reacher):
+    from certify.envs.mujoco_rollout import rollout_any
+
+    ts = rollout_any(reacher, JointSpaceController(reacher), [0], episodes=2, seed=0)
+    assert ts.meta["producer"] == "certify.rollout" and ts.solved.all()

@@ -118,6 +118,9 @@ class FetchModel(EnvModel):
     env_id = "certify/FetchReach-v0"
     state_dim = 8
     action_dim = 4
+    needs_simulator = True
+    """``step`` only approximates MuJoCo's lagging gripper: roll agents out through the simulator
+    (``certify.envs.mujoco_rollout.rollout_any``), never through ``step``."""
 
     def __init__(self, params: FetchParams | None = None, **kwargs: Any):
         self.params = params if params is not None else FetchParams.from_kwargs(**kwargs)

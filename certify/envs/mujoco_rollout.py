@@ -138,3 +138,19 @@ def _run_chunk(pool, policy, model: EnvModel, tasks: dict, task_of: np.ndarray, 
         out.append(Trajectory(states=s, actions=acts, task_index=int(task_of[j]), solved=bool(solved[j]),
                               goal_mask=goal))
     return out
+
+
+def rollout_any(model: EnvModel, policy: Callable[..., np.ndarray], task_indices: Sequence[int],
+                episodes: int = 1, seed: int = 0, starts: np.ndarray | None = None,
+                family: TaskFamily | None = None, meta: dict | None = None, **env_options: Any) -> TrajectorySet:
+    """``env_rollout`` for models whose ``needs_simulator`` is true (Fetch), else the batched ``certify.rollout``.
+
+    ``env_options`` (``make_env``, ``n_envs``, ``env_kwargs``) go to ``env_rollout`` only.
+    """
+    if getattr(model, "needs_simulator", False):
+        return env_rollout(model, policy, task_indices, episodes=episodes, seed=seed, starts=starts, family=family,
+                           meta=meta, **env_options)
+    from certify.rollout import rollout
+
+    return rollout(model, policy, task_indices, episodes=episodes, seed=seed, starts=starts, family=family,
+                   meta=meta)

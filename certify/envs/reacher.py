@@ -270,6 +270,8 @@ class ReacherModel(EnvModel):
     env_id = "certify/Reacher-v0"
     state_dim = 5
     action_dim = 2
+    needs_simulator = False
+    """``step`` is what MuJoCo does (position-driven joints): batched rollouts over it are exact."""
 
     def __init__(self, params: ReacherParams | None = None, **kwargs: Any):
         self.params = params if params is not None else ReacherParams.from_kwargs(**kwargs)
