@@ -43,6 +43,7 @@ def test_spaces_are_the_stock_ones_and_check_env(env):
     stock = make_stock_env()
     assert env.observation_space == stock.observation_space
     assert env.action_space == stock.action_space
+    assert certify.make_model("fetch").observation_space() == stock.observation_space
     check_env(env)
     stock.close()
 

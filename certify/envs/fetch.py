@@ -54,6 +54,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
 from certify.arrays import NUMPY, ArrayNamespace
 from certify.envs.base import EnvModel
@@ -143,6 +144,13 @@ class FetchModel(EnvModel):
         """The stock ``observation`` vector (10) of each state (finger velocities 0); the goal is not in it."""
         s = np.asarray(states, float)
         return np.concatenate([s, np.zeros((*s.shape[:-1], 2))], axis=-1).astype(np.float32)
+
+    def observation_space(self) -> spaces.Dict:
+        """The stock ``FetchReach-v4`` observation space (built without the simulator)."""
+        def box(n: int) -> spaces.Box:
+            return spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)
+
+        return spaces.Dict({"achieved_goal": box(3), "desired_goal": box(3), "observation": box(10)})
 
     def observe_goal(self, states: np.ndarray, i: int) -> dict:
         """The stock Dict observation of states of task i (what a goal-conditioned agent sees)."""
