@@ -88,6 +88,9 @@ class SearchSettings:
     falsify_boxes: int = 16
     """How many of the worst open boxes each round's falsification visits."""
     seed: int = 0
+    threads: int | None = 1
+    """torch intra-op threads during the search (restored afterwards; None: leave as is). The batches are
+    small, so more threads mostly contend (on a loaded 2-core machine 1 thread ran a test 5x faster)."""
 
     def __post_init__(self) -> None:
         if self.split not in SPLIT_RULES:
@@ -205,6 +208,16 @@ def _as_box(low, high) -> tuple[torch.Tensor, torch.Tensor]:
 
 def verify_box(prop: BoxProperty, low, high, settings: SearchSettings = SearchSettings()) -> RegionResult:
     """Prove ``prop`` on the box [low, high], falsify it, or say why neither happened (see the module docstring)."""
+    previous = torch.get_num_threads()
+    if settings.threads is not None:
+        torch.set_num_threads(settings.threads)
+    try:
+        return _search(prop, low, high, settings)
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _search(prop: BoxProperty, low, high, settings: SearchSettings) -> RegionResult:
     t0 = time.perf_counter()
     gen = torch.Generator().manual_seed(settings.seed)
     low_t, high_t = _as_box(low, high)
