@@ -186,9 +186,10 @@ def crashed(model, ts: TrajectorySet) -> np.ndarray:
 def evaluate(cert, model, family, train: TrajectorySet, tests: TestSet) -> dict:
     """Violation % per kind, AUROCs (all failures; failures not ended by a collision), per-task oracle numbers."""
     out: dict = {"train_violation_pct": check(cert, train, family).violation_pct, "kinds": {}}
-    scores, failed, crash = [], [], []
+    scores, scores_abs, failed, crash = [], [], [], []
     for kind, ts in tests.kinds.items():
         r = check(cert, ts, family)
+        scores_abs.append(check(cert, ts, family, unsafe=model.violates).trajectory_violation_pct)
         out["kinds"][kind] = {"violation_pct": r.violation_pct, "solved_pct": 100.0 * float(ts.solved.mean()),
                               "trajectories": len(ts)}
         scores.append(r.trajectory_violation_pct)
@@ -199,21 +200,26 @@ def evaluate(cert, model, family, train: TrajectorySet, tests: TestSet) -> dict:
         zero = r.trajectory_violations == 0
         out["kinds"][kind]["failed_without_violation"] = int(np.sum(zero & ~ts.solved))
     s, f, c = np.concatenate(scores), np.concatenate(failed), np.concatenate(crash)
+    sa = np.concatenate(scores_abs)
     out["auroc"] = auroc(s, f)
+    out["auroc_absorbing"] = auroc(sa, f)
+    out["absorbing_failed_without_violation_pct"] = 100.0 * float(np.mean(sa[f] == 0)) if f.any() else float("nan")
     out["auroc_no_crash"] = auroc(s[~c], f[~c])
     out["failed"], out["crashed"] = int(f.sum()), int(c.sum())
     out["failed_without_violation_pct"] = 100.0 * float(np.mean(s[f] == 0)) if f.any() else float("nan")
     nf_ = f & ~c
     out["no_crash_failed_without_violation_pct"] = 100.0 * float(np.mean(s[nf_] == 0)) if nf_.any() else float("nan")
-    ns, nf, nc = [], [], []
+    ns, nsa, nf, nc = [], [], [], []
     for ts in tests.near_miss.values():
         r = check(cert, ts, family)
         ns.append(r.trajectory_violation_pct)
+        nsa.append(check(cert, ts, family, unsafe=model.violates).trajectory_violation_pct)
         nf.append(~ts.solved)
         nc.append(crashed(model, ts))
     if ns:
         s, f, c = np.concatenate(ns), np.concatenate(nf), np.concatenate(nc)
         out["near_miss_auroc"], out["near_miss_auroc_no_crash"] = auroc(s, f), auroc(s[~c], f[~c])
+        out["near_miss_auroc_absorbing"] = auroc(np.concatenate(nsa), f)
         out["near_miss_failed"], out["near_miss_crashed"] = int(f.sum()), int(c.sum())
     return out
 
@@ -224,7 +230,7 @@ def fmt(values: list[float], pct: bool = False) -> str:
         return "n/a"
     m, lo, hi = np.nanmean(v), np.nanmin(v), np.nanmax(v)
     d = 1 if pct else 2
-    return f"{m:.{d}f}" if lo == hi else f"{m:.{d}f} ({lo:.{d}f}-{hi:.{d}f})"
+    return f"{m:.{d}f}" if f"{lo:.{d}f}" == f"{hi:.{d}f}" else f"{m:.{d}f} ({lo:.{d}f}-{hi:.{d}f})"
 
 
 def table(header: list[str], rows: list[list[str]]) -> None:
@@ -288,19 +294,21 @@ def main() -> None:
     r0 = next(iter(results.values()))[0]
     print(f"\ndetection of failed trajectories by violation % ({r0['failed']} failed, {r0['crashed']} of them ended "
           f"by a collision; near misses: {r0.get('near_miss_failed', 0)} failed, {r0.get('near_miss_crashed', 0)} "
-          f"by a collision). 'no crash': failures ended by a collision left out")
-    table(["certificate", "AUROC", "AUROC no crash", "near-miss AUROC", "near-miss no crash",
-           "failed w/o viol. %", "no-crash failed w/o viol. %"],
-          [[kind] + [fmt([r.get(key, np.nan) for r in runs], pct=key.endswith("pct"))
-                     for key in ("auroc", "auroc_no_crash", "near_miss_auroc", "near_miss_auroc_no_crash",
-                                 "failed_without_violation_pct", "no_crash_failed_without_violation_pct")]
-           for kind, runs in results.items()])
+          f"by a collision).\n'absorbing': checked with absorbing failures (an episode ended by a collision "
+          f"counts one condition-2 violation); 'no crash': failures ended by a collision left out")
+    keys = {"AUROC": "auroc", "absorbing": "auroc_absorbing", "no crash": "auroc_no_crash",
+            "near-miss AUROC": "near_miss_auroc", "near-miss absorbing": "near_miss_auroc_absorbing",
+            "near-miss no crash": "near_miss_auroc_no_crash", "failed w/o viol. %": "failed_without_violation_pct",
+            "absorbing failed w/o viol. %": "absorbing_failed_without_violation_pct"}
+    table(["certificate", *keys], [[kind] + [fmt([r.get(key, np.nan) for r in runs], pct=key.endswith("pct"))
+                                             for key in keys.values()] for kind, runs in results.items()])
 
     print("\noracle violation % by test task index (mean over seeds)")
     idx = family.test_indices
-    print("certificate".ljust(16) + "".join(f"{i:>6}" for i in idx))
+    w = max(len("certificate"), *(len(k) for k in results)) + 2
+    print("certificate".ljust(w) + "".join(f"{i:>6}" for i in idx))
     for kind, runs in results.items():
-        print(kind.ljust(16) + "".join(f"{np.mean([r['oracle_by_task'].get(i, np.nan) for r in runs]):>6.1f}"
+        print(kind.ljust(w) + "".join(f"{np.mean([r['oracle_by_task'].get(i, np.nan) for r in runs]):>6.1f}"
                                        for i in idx))
     if args.json:
         args.json.write_text(json.dumps({"oracle": args.oracle, "args": vars(args) | {"json": str(args.json)},

@@ -291,3 +291,24 @@ def test_litmus_perturbed_replays_run_to_the_horizon(model, family, oracle):
 
 def assert_solved(t):
     assert t.solved and t.goal_mask[-1]
+
+
+def test_absorbing_failures_flag_episodes_ended_by_a_collision(cert, oracle, family, model):
+    from certify.rollout import replay
+
+    donor = oracle[2 * 4]  # task-4 controls replayed from a task-8 start: they crash or stop short
+    states, actions, solved, violated_at = replay(model, oracle[2 * 8].states[0], donor.actions, 8)
+    assert violated_at is not None and not solved
+    crash = make_set(family, [(states, 8)])
+    plain = check(cert, crash, family)
+    absorbing = check(cert, crash, family, unsafe=model.violates)
+    assert absorbing.absorbed.tolist() == [0] and np.allclose(absorbing.margin_absorbed, -cert.eps(8))
+    assert absorbing.count(2) == plain.count(2) + 1 and absorbing.n_checks == plain.n_checks + 1
+    assert absorbing.tasks[0].violations[2] == plain.tasks[0].violations[2] + 1
+    rows = counterexamples(absorbing)
+    last = (rows.condition == 2) & (rows.t == len(states) - 1)
+    assert last.sum() == 1 and np.isnan(rows.actions[last]).all()
+    np.testing.assert_array_equal(rows.observations[last][0], states[-1])
+    assert len(rows) == absorbing.count(1) + absorbing.count(2) + absorbing.count(3)
+    # solving trajectories are never absorbed
+    assert check(cert, oracle, family, unsafe=model.violates).absorbed.size == 0

@@ -12,7 +12,10 @@ environment state s_j, the action a_j, the state s_{j+1}) plus ``agent``,
   observation = first state of the task-(i+1) trajectory (no action: NaN),
   task_index i+1, t = 0, margin C(last, i) - C(first, i+1), eps 0;
 - condition 1: the state s_j (with a_j, s_{j+1} where they exist, NaN otherwise),
-  margin = C(s_j), eps 0.
+  margin = C(s_j), eps 0;
+- condition 2, absorbing step (``check(..., unsafe=...)`` only): observation = next
+  observation = the last state s_T of an episode ended by a constraint violation,
+  no action (NaN), t = T, margin -eps_i.
 
 Rows are ordered by trajectory, then t, then condition. The file's metadata
 carries the certificate's sha256 and the env id.
@@ -74,6 +77,10 @@ def counterexamples(result: CheckResult, agent: str = "", certificate_sha256: st
     s2 = result.state2[tr2]
     # condition 3
     p3 = np.flatnonzero(result.violated3)
+    # condition 2, absorbing steps of episodes ended by a constraint violation
+    ab = result.absorbed[~(result.margin_absorbed > 0)]
+    ab_margin = result.margin_absorbed[~(result.margin_absorbed > 0)]
+    s_ab = so[ab + 1] - 1
     # condition 1
     s1 = np.flatnonzero(result.violated1)
     k1 = traj_of_state[s1]
@@ -81,19 +88,21 @@ def counterexamples(result: CheckResult, agent: str = "", certificate_sha256: st
     a1 = np.where(has_next1, ao[k1] + pos_of_state[s1], 0)
     nan_a, nan_s = np.full((1, m), np.nan), np.full((1, d), np.nan)
 
-    obs = np.concatenate([ts.states[s1], ts.states[s2], ts.states[result.last3[p3]]])
+    obs = np.concatenate([ts.states[s1], ts.states[s2], ts.states[result.last3[p3]], ts.states[s_ab]])
     act = np.concatenate([np.where(has_next1[:, None], ts.actions[a1] if ts.actions.size else nan_a, nan_a),
-                          ts.actions[tr2], np.repeat(nan_a, p3.size, axis=0)]).reshape(-1, m)
+                          ts.actions[tr2], np.repeat(nan_a, p3.size + ab.size, axis=0)]).reshape(-1, m)
     nxt1 = np.where(has_next1[:, None], ts.states[np.minimum(s1 + 1, ts.states.shape[0] - 1)], nan_s)
-    nxt = np.concatenate([nxt1, ts.states[s2 + 1], ts.states[result.first3[p3]]]).reshape(-1, d)
-    traj = np.concatenate([k1, result.traj2[tr2], result.to3[p3]]).astype(np.int64)
-    t = np.concatenate([pos_of_state[s1], pos_of_state[s2], np.zeros(p3.size, np.int64)]).astype(np.int64)
-    cond = np.concatenate([np.full(s1.size, 1), np.full(tr2.size, 2), np.full(p3.size, 3)]).astype(np.int64)
-    cv = np.concatenate([v[s1], v[s2], v[result.last3[p3]]])
+    nxt = np.concatenate([nxt1, ts.states[s2 + 1], ts.states[result.first3[p3]], ts.states[s_ab]]).reshape(-1, d)
+    traj = np.concatenate([k1, result.traj2[tr2], result.to3[p3], ab]).astype(np.int64)
+    t = np.concatenate([pos_of_state[s1], pos_of_state[s2], np.zeros(p3.size, np.int64),
+                        pos_of_state[s_ab]]).astype(np.int64)
+    cond = np.concatenate([np.full(s1.size, 1), np.full(tr2.size, 2), np.full(p3.size, 3),
+                           np.full(ab.size, 2)]).astype(np.int64)
+    cv = np.concatenate([v[s1], v[s2], v[result.last3[p3]], v[s_ab]])
     ncv = np.concatenate([np.where(has_next1, v[np.minimum(s1 + 1, v.size - 1)], np.nan), v[s2 + 1],
-                          v[result.first3[p3]]])
-    margin = np.concatenate([v[s1], result.margin2[tr2], result.margin3[p3]])
-    eps = np.concatenate([np.zeros(s1.size), result.eps2[tr2], np.zeros(p3.size)])
+                          v[result.first3[p3]], v[s_ab]])
+    margin = np.concatenate([v[s1], result.margin2[tr2], result.margin3[p3], ab_margin])
+    eps = np.concatenate([np.zeros(s1.size), result.eps2[tr2], np.zeros(p3.size), -ab_margin])
     order = np.lexsort((cond, t, traj))
     meta = {"certificate_sha256": certificate_sha256 or "", "env_id": env_id or ts.meta.get("env_id", ""),
             "certificate_kind": result.certificate_kind,

@@ -26,6 +26,15 @@ beside them. A task passes when its violation % is at most the threshold and it
 has no condition-1 violation. Whether each trajectory solved its task (ground
 truth from the environment) is reported beside its violations, not mixed in.
 
+Optional absorbing failures (``unsafe=``, off by default; an extension, not part
+of Definition 3.2): an episode that ends in a state violating the task's
+constraints (a collision) is, in the MDP, absorbed there. Given the constraint
+predicate, the checker checks that absorbing step (s_T, s_T) for condition 2,
+and its margin is C(s_T) - C(s_T) - eps_i = -eps_i, always a violation. So every
+episode ended by a collision has at least one flagged step, while its earlier
+transitions are checked as usual. Without ``unsafe`` such an episode can show
+zero violations: each of its steps made certificate progress.
+
 For the ``structured`` certificate conditions 1 and 3 hold by construction
 (x_{i+1} < C(s, i) < x_i); ``check`` asserts this bound on every state and
 raises if it ever fails.
@@ -33,6 +42,7 @@ raises if it ever fails.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -101,6 +111,8 @@ class CheckResult:
         from3, to3: their trajectories (task i, task i+1).
         margin3: condition-3 margins.
         episode: episode number of every trajectory.
+        absorbed: trajectories that end in an unsafe state (checked with ``unsafe=``), one absorbing step each.
+        margin_absorbed: margins of those absorbing steps (-eps_i).
         tasks: per-task results, by increasing index.
     """
 
@@ -120,12 +132,14 @@ class CheckResult:
     to3: np.ndarray = field(repr=False)
     margin3: np.ndarray = field(repr=False)
     episode: np.ndarray = field(repr=False)
+    absorbed: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
+    margin_absorbed: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     tasks: list[TaskCheck] = field(default_factory=list)
 
     # --- violation masks ------------------------------------------------------------------
     @property
     def violated2(self) -> np.ndarray:
-        """Condition-2 violation of every transition (False where not checked)."""
+        """Condition-2 violation of every recorded transition (False where not checked; absorbing steps apart)."""
         return self.checked2 & ~(self.margin2 > 0)
 
     @property
@@ -136,14 +150,16 @@ class CheckResult:
     @property
     def trajectory_checks(self) -> np.ndarray:
         k = len(self.ts)
-        return (np.bincount(self.traj2[self.checked2], minlength=k) + np.bincount(self.to3, minlength=k))
+        return (np.bincount(self.traj2[self.checked2], minlength=k) + np.bincount(self.to3, minlength=k)
+                + np.bincount(self.absorbed, minlength=k))
 
     @property
     def trajectory_violations(self) -> np.ndarray:
         """Condition 2 and 3 violations of every trajectory."""
         k = len(self.ts)
         return (np.bincount(self.traj2[self.violated2], minlength=k)
-                + np.bincount(self.to3[self.violated3], minlength=k))
+                + np.bincount(self.to3[self.violated3], minlength=k)
+                + np.bincount(self.absorbed[~(self.margin_absorbed > 0)], minlength=k))
 
     @property
     def trajectory_violation_pct(self) -> np.ndarray:
@@ -157,7 +173,9 @@ class CheckResult:
 
     # --- totals ---------------------------------------------------------------------------
     def count(self, condition: int) -> int:
-        return {1: int(self.violated1.sum()), 2: int(self.violated2.sum()), 3: int(self.violated3.sum())}[condition]
+        if condition == 2:
+            return int(self.violated2.sum()) + int(np.sum(~(self.margin_absorbed > 0)))
+        return {1: int(self.violated1.sum()), 3: int(self.violated3.sum())}[condition]
 
     @property
     def n_violations(self) -> int:
@@ -166,7 +184,7 @@ class CheckResult:
 
     @property
     def n_checks(self) -> int:
-        return int(self.checked2.sum()) + int(self.margin3.size)
+        return int(self.checked2.sum()) + int(self.margin3.size) + int(self.absorbed.size)
 
     @property
     def violation_pct(self) -> float:
@@ -174,7 +192,7 @@ class CheckResult:
 
     @property
     def min_margin(self) -> float | None:
-        m = np.concatenate([self.margin2[self.checked2], self.margin3])
+        m = np.concatenate([self.margin2[self.checked2], self.margin3, self.margin_absorbed])
         return float(m.min()) if m.size else None
 
     @property
@@ -205,6 +223,7 @@ class CheckResult:
             "violation_pct": self.violation_pct,
             "min_margin": self.min_margin,
             "zero_violation_share": self.zero_violation_share,
+            "absorbed": int(self.absorbed.size),
             "test": self.split_totals("test"),
             "train": self.split_totals("train"),
         }
@@ -241,7 +260,8 @@ def condition3_pairs_by_episode(ts: TrajectorySet, episode: np.ndarray) -> tuple
 
 
 def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFamily | None = None,
-          threshold: float = 10.0, feed: str | None = None) -> CheckResult:
+          threshold: float = 10.0, feed: str | None = None,
+          unsafe: Callable[[np.ndarray], np.ndarray] | None = None) -> CheckResult:
     """Check ``ts`` against ``cert`` (Definition 3.2); see the module docstring for what is counted.
 
     Args:
@@ -250,6 +270,8 @@ def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFa
         family: the task family (default: the certificate's); gives the train/test split.
         threshold: a task passes with a violation % of at most this.
         feed: LSTM feeding ("single" default, or "concatenated").
+        unsafe: the task constraints' violation predicate on states (e.g. ``model.violates``): enables
+            the absorbing-failure check of the module docstring. None (default): Definition 3.2 only.
     """
     family = family or cert.family
     if not 0.0 <= threshold <= 100.0:
@@ -268,7 +290,8 @@ def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFa
 
     state2, traj2 = ts.transition_index()
     checked2 = ~ts.goal_mask[state2] & ~ts.goal_mask[state2 + 1]
-    eps2 = cert.eps_of(ts.task_index)[traj2]  # per trajectory, then per transition
+    eps_traj = cert.eps_of(ts.task_index)
+    eps2 = eps_traj[traj2]  # per trajectory, then per transition
     margin2 = np.where(checked2, values[state2] - values[state2 + 1] - eps2, np.nan)
 
     episode = episode_numbers(ts)
@@ -277,10 +300,16 @@ def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFa
     last3, first3 = so[from3 + 1] - 1, so[to3]
     margin3 = values[last3] - values[first3]
 
+    absorbed = np.zeros(0, np.int64)
+    if unsafe is not None and len(ts):
+        last = so[1:] - 1
+        absorbed = np.flatnonzero(np.asarray(unsafe(ts.states[last]), dtype=bool) & ~ts.goal_mask[last])
+    margin_absorbed = values[so[absorbed + 1] - 1] - values[so[absorbed + 1] - 1] - eps_traj[absorbed]
+
     result = CheckResult(ts=ts, certificate_kind=cert.kind, threshold=float(threshold), values=values,
                          violated1=violated1, state2=state2, traj2=traj2, checked2=checked2, eps2=eps2,
                          margin2=margin2, last3=last3, first3=first3, from3=from3, to3=to3, margin3=margin3,
-                         episode=episode)
+                         episode=episode, absorbed=absorbed, margin_absorbed=margin_absorbed)
     result.tasks = per_task(result, family)
     if bounds is not None and (result.count(1) or result.count(3)):
         raise CertificateError("structured certificate broke condition 1 or 3, which hold by construction")
@@ -299,9 +328,11 @@ def per_task(r: CheckResult, family: TaskFamily) -> list[TaskCheck]:
     n_traj = np.bincount(slot, minlength=m)
     n_solved = np.bincount(slot, weights=ts.solved, minlength=m).astype(int)
     t2 = slot[r.traj2]
-    checks = np.bincount(t2[r.checked2], minlength=m) + np.bincount(slot[r.to3], minlength=m)
+    absorbed_violated = r.absorbed[~(r.margin_absorbed > 0)]
+    checks = (np.bincount(t2[r.checked2], minlength=m) + np.bincount(slot[r.to3], minlength=m)
+              + np.bincount(slot[r.absorbed], minlength=m))
     v1 = np.bincount(np.repeat(slot, ts.lengths)[r.violated1], minlength=m)
-    v2 = np.bincount(t2[r.violated2], minlength=m)
+    v2 = np.bincount(t2[r.violated2], minlength=m) + np.bincount(slot[absorbed_violated], minlength=m)
     v3 = np.bincount(slot[r.to3][r.violated3], minlength=m)
     # minimum margin: per trajectory over its contiguous transitions (reduceat), then per task
     per_traj = np.full(len(ts), np.inf)
@@ -310,6 +341,7 @@ def per_task(r: CheckResult, family: TaskFamily) -> list[TaskCheck]:
         m2 = np.where(r.checked2, r.margin2, np.inf)
         per_traj[has] = np.minimum.reduceat(m2, ts.action_offsets[:-1][has])
     np.minimum.at(per_traj, r.to3, r.margin3)
+    np.minimum.at(per_traj, r.absorbed, r.margin_absorbed)
     mins = np.full(m, np.inf)
     np.minimum.at(mins, slot, per_traj)
     out = []

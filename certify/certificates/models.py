@@ -11,10 +11,17 @@ Parameterizations (``PARAMETERIZATIONS``):
   asserts them. Condition 2 with eps_i = (x_i - x_{i+1}) epsV_i is "V drops by
   epsV_i per step". This generalizes Theorem 3.3's construction, where V is the
   remaining fraction (l_i - j) / l_i of the trajectory.
-- ``paper``: a free C(s, i) = softplus(net) >= 0, trained on conditions 2 and 3
-  with the paper's hinge loss, for reproduction. Its known failure (RESEARCH.md:
-  with a fixed eps it collapses towards the softplus floor on unseen tasks) is
-  measured by benchmarks/litmus.py and reported, not hidden.
+- ``paper``: a free C(s, i) = softplus(net) >= 0 over (relative state, task
+  index), trained on conditions 2 and 3 with the paper's hinge loss, for
+  reproduction. It fails on unseen tasks, and this is measured, not hidden. With
+  a fixed eps it collapses to the softplus floor (RESEARCH.md). With our eps rule
+  the margins shrink with i, so it does not; instead C flattens beyond the
+  training indices. On path-follower trajectories the MLP's C runs 1.34 -> 0.89
+  on task 0 and 0.141 -> 0.106 on task 5, then stays near 0.073 from task 12 on.
+  Its within-task decrease then falls below eps_i (condition 2 violations), and
+  condition 3 fails on 14 of 19 task boundaries. benchmarks/litmus.py measured,
+  with the CasADi oracle and 3 seeds, 0 % training violations but 36 % (MLP) and
+  48 % (LSTM) oracle test violations, rising with the task index.
 
 Inputs come from ``FeatureMap`` (task-relative coordinates when the family has
 them; the task index as a scalar where the parameterization needs it), so any

@@ -48,7 +48,9 @@ class TrainingConfig:
         lr: Adam learning rate (default per network: mlp 3e-3, lstm 1e-2).
         min_steps: epochs before the stopping test applies.
         max_steps: cap on the epochs.
-        slack: the hinge's margin is (1 + slack) eps_i, so the trained margins exceed eps_i.
+        slack: the hinge's margin is (1 + slack) eps_i, so the trained margins exceed eps_i. The default 3
+            matters for unseen tasks: on Car-Parking path-follower trajectories slack 1 left 6-7 % oracle
+            violations on tasks 5..19 (where the S-curve is compressed in relative x), slack 3 gave 0-0.2 %.
         stop_margin: stop once every training margin C_j - C_{j+1} - eps_i exceeds stop_margin * eps_i.
         fraction: f of the margin rule epsV_i = f / N_i.
         feed: LSTM feeding, "single" (each trajectory alone, default) or "concatenated" (the paper's).

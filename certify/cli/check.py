@@ -38,8 +38,14 @@ def result_table(result, title: str) -> Table:
 
 def run_check(ts, cert, out_dir: Path, threshold: float = 10.0, agent: str | None = None,
               certificate_path: Path | None = None, fmt: str = "parquet", feed: str | None = None,
-              inputs: dict | None = None, seeds: dict | None = None, plots: bool = True) -> CheckArtefacts:
-    """Check ``ts`` against ``cert`` and write ``report.json``, the counterexamples and the plots under ``out_dir``."""
+              inputs: dict | None = None, seeds: dict | None = None, plots: bool = True,
+              unsafe=None) -> CheckArtefacts:
+    """Check ``ts`` against ``cert`` and write ``report.json``, the counterexamples and the plots under ``out_dir``.
+
+    ``unsafe`` (a constraint-violation predicate on states, e.g. ``model.violates``) turns on the
+    absorbing-failure check of ``verifiers.empirical`` (an episode ended by a collision is one
+    condition-2 violation more); the report says whether it was on (``absorbing_failures``).
+    """
     from certify.certificates import certificate_sha256
     from certify.plots import plot_certificate_values, plot_training_loss
     from verifiers.counterexamples import WRITERS, counterexamples
@@ -49,7 +55,7 @@ def run_check(ts, cert, out_dir: Path, threshold: float = 10.0, agent: str | Non
         fail(f"--format: unknown format {fmt!r}; choose one of: {', '.join(sorted(WRITERS))}")
     if cert.env and ts.meta.get("env") and ts.meta["env"] != cert.env:
         fail(f"the trajectories are of environment {ts.meta['env']!r}, the certificate of {cert.env!r}")
-    result = check(cert, ts, cert.family, threshold=threshold, feed=feed)
+    result = check(cert, ts, cert.family, threshold=threshold, feed=feed, unsafe=unsafe)
     sha = certificate_sha256(certificate_path) if certificate_path else None
     agent = agent if agent is not None else str(ts.meta.get("agent", ts.meta.get("policy", "")))
     env_id = ts.meta.get("env_id") or ts.meta.get("env")
@@ -58,6 +64,7 @@ def run_check(ts, cert, out_dir: Path, threshold: float = 10.0, agent: str | Non
     report = result.to_report(agent=agent, env=env_id, certificate_path=cpath,
                               certificate_sha256=sha, eps=cert.eps_table(tasks_present),
                               provenance=provenance(seeds=seeds, inputs=inputs))
+    report["absorbing_failures"] = unsafe is not None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = [write_json(out_dir / "report.json", report)]
@@ -79,6 +86,8 @@ def check_command(
     fmt: str = typer.Option("parquet", "--format", help="counterexample file format: parquet or npz"),
     feed: str | None = typer.Option(None, "--feed", help="LSTM feeding: single or concatenated"),
     fail_over: float | None = typer.Option(None, "--fail-over", help="exit 1 if the test violation % exceeds this"),
+    absorbing: bool = typer.Option(False, "--absorbing", help="count an episode ended by a constraint violation "
+                                   "as absorbed there: one condition-2 violation (an extension of Definition 3.2)"),
 ) -> None:
     """Check trajectories against a certificate (Definition 3.2) and print a per-task table."""
     from certify.certificates import load_certificate
@@ -86,8 +95,15 @@ def check_command(
 
     ts = TrajectorySet.load(trajectories)
     cert = load_certificate(certificate)
+    unsafe = None
+    if absorbing:
+        from certify.envs import make_model
+
+        if not cert.env:
+            fail("--absorbing needs the environment's constraints; the certificate names no environment")
+        unsafe = make_model(cert.env, **cert.family_params).violates
     art = run_check(ts, cert, output, threshold=threshold, certificate_path=certificate, fmt=fmt, feed=feed,
-                    inputs={"trajectories": trajectories, "certificate": certificate})
+                    inputs={"trajectories": trajectories, "certificate": certificate}, unsafe=unsafe)
     r = art.result
     console.print(result_table(r, f"{trajectories.name} against {cert.kind} (threshold {threshold:g} %)"))
     s = art.report["summary"]
