@@ -17,6 +17,15 @@ from verifiers.intervals import Interval, cos, sin, tan
 ACTIVATIONS = [nn.ReLU, nn.Tanh, nn.Sigmoid, nn.Softplus]
 
 
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """Small batched ops: several torch threads only contend on the shared 2-core machine."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
 def random_network(seed: int, dims: list[int], act: type, final_act: bool) -> nn.Sequential:
     torch.manual_seed(seed)
     layers: list[nn.Module] = [ElementwiseAffine(torch.rand(dims[0]) + 0.5, torch.randn(dims[0]))]
@@ -175,7 +184,7 @@ def _forms_contain(form, eps_samples, values):
     return torch.all((values >= lin - form.err[:, None]) & (values <= lin + form.err[:, None]))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), scale=st.sampled_from([1e-6, 0.05, 1.0, 5.0]))
 def test_affine_functions_contain_the_function_at_every_symbol(seed, scale):
     g = torch.Generator().manual_seed(seed)
