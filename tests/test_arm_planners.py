@@ -75,3 +75,24 @@ def test_fetch_plans_are_tracked_in_mujoco_and_open_loop_lag_is_rejected():
     lagging = SimulatorPlanner(fetch, inner="casadi", tracker=open_loop)
     res = lagging.plan(start, fam.task(0), seed=0)
     assert not res.success and "does not reach the goal" in res.reason
+
+
+def test_oracle_certificate_of_the_training_tasks_separates_oracle_from_naive_swing(reacher):
+    """End to end on Reacher: simulator-replayed oracles of tasks 0..3 train a certificate; on tasks 4..9
+    the oracle's trajectories pass it and the straight joint-space swing (which hits the stacks) is flagged."""
+    from certify.certificates.training import train_certificate
+    from certify.envs.mujoco_rollout import rollout_any
+    from certify.envs.reacher import JointSwingPolicy
+    from verifiers.empirical import check
+
+    fam = reacher.family()
+    planner = SimulatorPlanner(reacher, inner="casadi")
+    train, _ = plan_tasks(planner, reacher, fam.train_indices, episodes=1, seed=0)
+    test, _ = plan_tasks(planner, reacher, fam.test_indices, episodes=1, seed=1)
+    assert train.solved.all() and len(train) == 4 and test.solved.all() and len(test) == 6
+    cert, _ = train_certificate(train, fam, model="mlp", seed=0)
+    oracle = check(cert, test, fam)
+    naive = check(cert, rollout_any(reacher, JointSwingPolicy(reacher), fam.test_indices, seed=1), fam)
+    assert all(t.passed for t in oracle.tasks)
+    mean = lambda r: np.mean([t.violation_pct for t in r.tasks])  # noqa: E731
+    assert mean(naive) > mean(oracle) + 5.0

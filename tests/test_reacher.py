@@ -13,6 +13,7 @@ import certify  # noqa: E402
 from certify.arrays import namespace  # noqa: E402
 from certify.envs.mujoco_rollout import env_rollout  # noqa: E402
 from certify.envs.reacher import (  # noqa: E402
+    JointSwingPolicy,
     ReacherParams,
     forward_kinematics,
     inverse_kinematics,
@@ -30,19 +31,6 @@ def reacher():
 @pytest.fixture(scope="module")
 def env():
     return gym.make("certify/Reacher-v0").unwrapped
-
-
-class JointSpaceController:
-    """Straight to the goal's elbow-up joint angles (solves the low tasks, hits the stacks in the high ones)."""
-
-    def __init__(self, model):
-        self.model = model
-
-    def __call__(self, obs):
-        obs = np.asarray(obs, float)
-        qg = np.stack([self.model.goal_joints(int(round(n))) for n in obs[:, 4]])
-        d = (qg - obs[:, 2:4] + np.pi) % (2 * np.pi) - np.pi
-        return np.clip(d / self.model.params.max_joint_step, -1.0, 1.0)
 
 
 def random_states(model, n, seed):
@@ -190,7 +178,7 @@ def test_reset_rejects_inconsistent_state(env):
 
 
 def test_batched_model_rollout_equals_mujoco_rollout(reacher):
-    policy = JointSpaceController(reacher)
+    policy = JointSwingPolicy(reacher)
     fast = rollout(reacher, policy, range(10), episodes=2, seed=4)
     sim = env_rollout(reacher, policy, range(10), episodes=2, seed=4, n_envs=5)
     np.testing.assert_array_equal(fast.lengths, sim.lengths)
@@ -226,5 +214,5 @@ def test_scalar_clearance_equals_vectorized(reacher):
 def test_rollout_any_uses_the_exact_batched_rollout(reacher):
     from certify.envs.mujoco_rollout import rollout_any
 
-    ts = rollout_any(reacher, JointSpaceController(reacher), [0], episodes=2, seed=0)
+    ts = rollout_any(reacher, JointSwingPolicy(reacher), [0], episodes=2, seed=0)
     assert ts.meta["producer"] == "certify.rollout" and ts.solved.all()

@@ -412,6 +412,27 @@ class ReacherModel(EnvModel):
                 "state_labels": list(STATE_LABELS)}
 
 
+class JointSwingPolicy:
+    """A scripted baseline: straight in joint space, at full speed, to the goal's elbow-up angles.
+
+    Batch policy over observations (x, y, q1, q2, n): a = clip(wrap(q*(n) - q) / max_joint_step),
+    q*(n) the inverse kinematics (elbow up) of the goal centre of configuration n. It solves the
+    low tasks and hits the stacks in the high ones (see the module docstring): a policy that
+    "generalizes" by rescaling the training motion.
+    """
+
+    def __init__(self, model: ReacherModel):
+        self.model = model
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        p = self.model.params
+        obs = np.asarray(obs, float)
+        n = np.rint(obs[:, 4])
+        goal = np.stack([np.full_like(n, p.target_x), (n + 1) * p.box_height], axis=-1)
+        d = wrap_angle(inverse_kinematics(p, goal, elbow=-1) - obs[:, 2:4])
+        return np.clip(d / p.max_joint_step, -1.0, 1.0)
+
+
 # --- MuJoCo ----------------------------------------------------------------------------------
 def build_mujoco_model(p: ReacherParams):
     """Compile the shipped MJCF with the link lengths of ``p`` and H stack boxes (mocap bodies)."""
