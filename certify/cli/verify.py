@@ -1,0 +1,122 @@
+"""``certify verify``: region verification of an MLP certificate's conditions with known dynamics.
+
+For every region (``--region tube:R`` around each transition of ``--trajectories``,
+``start`` = each task's start set, or ``box:LOW/HIGH``) and every task asked for,
+condition 2 (and, with ``--conditions 1,2``, condition 1) is proved, falsified
+with a re-checked witness, or left unknown / timed out; ``verify.json`` holds
+every verdict and ``regions.png`` draws them in the (x, y) projection. The
+action is the agent's (an SB3 zip, rebuilt as a torch network) or, without an
+agent, each trajectory's recorded action. LSTM certificates are refused: their
+value depends on the history, so region verification covers MLP certificates.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from certify.cli.common import console, fail, provenance
+
+
+def verify_command(
+    certificate: Path = typer.Option(..., "--certificate", help="certificate file (.pt) from certify train (MLP)"),
+    output: Path = typer.Option(..., "-o", "--output", help="folder for verify.json and regions.png"),
+    region: str = typer.Option(..., "--region", help="tube:R (around each transition), start, or box:LOW/HIGH"),
+    env: str | None = typer.Option(None, "--env", help="environment (default: the certificate's)"),
+    agent: str | None = typer.Option(None, "--agent", help="SB3 agent zip whose policy chooses the action"),
+    trajectories: Path | None = typer.Option(None, "--trajectories", help="trajectory set (.npz) for tube regions"),
+    tasks: str | None = typer.Option(None, "--tasks", help="task indices, e.g. 5-9 (default: the trajectories' "
+                                     "tasks, or the family's test tasks)"),
+    conditions: str = typer.Option("2", "--conditions", help="conditions to check: 2, or 1,2"),
+    timeout: float = typer.Option(10.0, "--timeout", min=0.0, help="seconds per region and condition"),
+    max_boxes: int = typer.Option(200_000, "--max-boxes", min=1, help="boxes per region before 'unknown'"),
+    bounds: str = typer.Option("crown", "--bounds", help="bound method: crown, crown-ibp or ibp"),
+    seed: int = typer.Option(0, "--seed", help="seed of the falsifier"),
+    trust_agent: bool = typer.Option(False, "--trust-agent", help="load the agent zip with pickle (trusted files)"),
+) -> None:
+    """Prove or falsify the certificate's conditions on whole regions of states (MLP certificates)."""
+    from certify.certificates import certificate_sha256, load_certificate
+    from certify.envs import make_model
+    from certify.tasks import parse_task_range
+    from certify.trajectories import TrajectorySet
+    from verifiers.bounds import BOUND_METHODS
+    from verifiers.box_conditions import NetworkPolicy, from_certificate
+    from verifiers.region_runs import RunSettings, plot_regions, regions_from_spec, run_regions, write_verify_json
+    from verifiers.regions import SearchSettings
+
+    if bounds not in BOUND_METHODS:
+        fail(f"--bounds: unknown method {bounds!r}; choose one of: {', '.join(sorted(BOUND_METHODS))}")
+    try:
+        conds = tuple(sorted({int(c) for c in conditions.split(",") if c.strip()}))
+    except ValueError:
+        conds = ()
+    if not conds or not set(conds) <= {1, 2}:
+        fail(f"--conditions: region verification checks conditions 1 and 2, got {conditions!r}")
+    cert = load_certificate(certificate)
+    if cert.model != "mlp":
+        fail(f"region verification covers MLP certificates; this is a {cert.kind} certificate, whose value "
+             "depends on the states before it in its sequence (use certify check for it)")
+    env_name = env or cert.env
+    if not env_name:
+        fail("the certificate names no environment; give --env")
+    model = make_model(env_name, **cert.family_params)
+    family = model.family()
+    ts = TrajectorySet.load(trajectories) if trajectories is not None else None
+    if tasks is not None:
+        task_list = parse_task_range(tasks)
+    elif ts is not None:
+        task_list = sorted({int(i) for i in ts.task_index})
+    else:
+        task_list = family.test_indices
+    policy = None
+    agent_info = None
+    if agent is not None:
+        from certify.agents.loader import load_agent
+        from verifiers.policy_networks import sb3_state_policy
+
+        loaded = load_agent(agent, model, trust=trust_agent)
+        if getattr(loaded, "kind", None) != "sb3":
+            fail(f"region verification needs the agent's policy as a network (an SB3 zip); {agent!r} is a "
+                 f"{getattr(loaded, 'kind', type(loaded).__name__)} agent; give --trajectories to use its "
+                 "recorded actions instead")
+        try:
+            policy = NetworkPolicy(sb3_state_policy(loaded, model), bounds=bounds, name=loaded.name)
+        except (TypeError, ValueError) as e:
+            fail(f"agent {agent!r}: {e}")
+        agent_info = loaded.describe()
+    regs = regions_from_spec(region, task_list, family, trajectories=ts, has_agent=policy is not None)
+    if not regs:
+        fail(f"no regions: {region!r} over tasks {task_list} gave none")
+    settings = RunSettings(conditions=conds, bounds=bounds,
+                           search=SearchSettings(timeout_s=timeout, max_boxes=max_boxes, seed=seed))
+    console.print(f"verifying {len(regs)} regions x {len(conds)} condition(s) ({region}, tasks {task_list})")
+    records = run_regions(from_certificate(cert), model, regs, agent=policy, settings=settings)
+    out = Path(output)
+    meta = {"certificate": str(certificate), "certificate_sha256": certificate_sha256(certificate),
+            "certificate_kind": cert.kind, "env": env_name, "region": region, "tasks": task_list,
+            "agent": agent_info, "trajectories": None if trajectories is None else str(trajectories),
+            "conditions": list(conds), "timeout_s": timeout, "max_boxes": max_boxes, "bounds": bounds,
+            "eps": cert.eps_table(task_list),
+            "provenance": provenance(seeds={"falsifier": seed},
+                                     inputs={k: p for k, p in (("certificate", certificate),
+                                                               ("trajectories", trajectories)) if p is not None})}
+    files = [write_verify_json(records, out / "verify.json", meta), plot_regions(records, out / "regions.png")]
+    table = Table(title=f"{cert.kind}: region verification ({region})")
+    for col in ("task", "condition", "regions", "verified", "falsified", "unknown", "timeout", "time s"):
+        table.add_column(col, justify="right")
+    for i in task_list:
+        for c in conds:
+            rs = [r for r in records if r.task == i and r.condition == c]
+            if rs:
+                table.add_row(str(i), str(c), str(len(rs)),
+                              *(str(sum(r.status == s for r in rs)) for s in ("verified", "falsified", "unknown",
+                                                                             "timeout")),
+                              f"{sum(r.time_s for r in rs):.1f}")
+    console.print(table)
+    console.print(f"wrote {', '.join(str(f) for f in files)}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("verify")(verify_command)
