@@ -14,7 +14,7 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import certify  # noqa: E402
 from certify.arrays import namespace  # noqa: E402
-from certify.envs.fetch import STOCK_START, make_stock_env, state_of_observation  # noqa: E402
+from certify.envs.fetch import STOCK_START, GreedyReachPolicy, make_stock_env, state_of_observation  # noqa: E402
 from certify.envs.mujoco_rollout import env_rollout  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore")
@@ -32,11 +32,7 @@ def env():
     e.close()
 
 
-def greedy(obs):
-    """Proportional controller towards the desired goal (batched Dict observations)."""
-    a = np.zeros((len(obs["desired_goal"]), 4))
-    a[:, :3] = np.clip((obs["desired_goal"] - obs["achieved_goal"]) / 0.05, -1.0, 1.0)
-    return a
+greedy = GreedyReachPolicy()
 
 
 def test_spaces_are_the_stock_ones_and_check_env(env):

@@ -200,6 +200,21 @@ def state_of_observation(obs) -> np.ndarray:
     return np.array(np.asarray(o, dtype=np.float64)[..., :8], copy=True)
 
 
+class GreedyReachPolicy:
+    """A scripted baseline over the stock Dict observations: a = clip(gain (desired - achieved) / 0.05), fingers 0."""
+
+    def __init__(self, gain: float = 1.0, max_displacement: float = 0.05):
+        self.gain = float(gain)
+        self.max_displacement = float(max_displacement)
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        delta = np.asarray(obs["desired_goal"], float) - np.asarray(obs["achieved_goal"], float)
+        delta = np.atleast_2d(delta)
+        out = np.zeros((len(delta), 4))
+        out[:, :3] = np.clip(self.gain * delta / self.max_displacement, -1.0, 1.0)
+        return out
+
+
 class FetchReachEnv(gym.Env):
     """Gymnasium environment ``certify/FetchReach-v0``: task ``task_index`` of the Fetch Reach family.
 
