@@ -233,6 +233,17 @@ def fmt(values: list[float], pct: bool = False) -> str:
     return f"{m:.{d}f}" if f"{lo:.{d}f}" == f"{hi:.{d}f}" else f"{m:.{d}f} ({lo:.{d}f}-{hi:.{d}f})"
 
 
+def write_value_plots(cert, family, train: TrajectorySet, tests: TestSet, folder: Path) -> None:
+    """Certificate values along one episode per task: training oracle + test oracle, and the noisiest perturbation."""
+    from certify.plots import plot_certificate_values
+
+    folder.mkdir(parents=True, exist_ok=True)
+    noisiest = [k for k in tests.kinds if k.startswith("perturbed")][-1:]
+    for kind in ["oracle", *noisiest, "random"]:
+        ts = TrajectorySet.concatenate([train, tests.kinds[kind]]) if kind == "oracle" else tests.kinds[kind]
+        plot_certificate_values(check(cert, ts, family), folder / f"values_{kind.replace(' ', '_')}")
+
+
 def table(header: list[str], rows: list[list[str]]) -> None:
     widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=True)]
     for row in [header] + rows:
@@ -250,6 +261,8 @@ def main() -> None:
                     help="certificates: PARAM-NET[:FEED], e.g. paper-lstm:concatenated (the paper's LSTM feeding)")
     ap.add_argument("--seed", type=int, default=0, help="seeds the starts and the noise")
     ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
+    ap.add_argument("--plots", type=Path, default=None,
+                    help="write the paper's two panels per certificate kind here (values: seed 0; loss: all seeds)")
     ap.add_argument("--quick", action="store_true", help="1 seed, 1 test episode, noise 0.01,0.05")
     args = ap.parse_args()
     if args.quick:
@@ -272,6 +285,7 @@ def main() -> None:
     print(f"  near misses     {nm.size:>4} trajectories, {100 * nm.mean():5.1f} % solved by the oracle's length")
 
     results: dict[str, list[dict]] = {}
+    losses: dict[str, list[list[float]]] = {}
     for kind in args.kinds.split(","):
         name, _, feed = kind.partition(":")
         param, net = name.split("-")
@@ -282,6 +296,9 @@ def main() -> None:
             res.update(seed=seed, train_seconds=log.seconds, epochs=log.epochs, converged=log.converged,
                        train_violations=log.violations)
             results.setdefault(kind, []).append(res)
+            losses.setdefault(kind, []).append(log.loss)
+            if args.plots and seed == 0:
+                write_value_plots(cert, family, train, tests, args.plots / kind.replace(":", "-"))
             print(f"  {kind} seed {seed}: {log.epochs} epochs, {log.seconds:.1f} s, training violations "
                   f"{log.violations}; evaluated in {time.perf_counter() - t1:.1f} s")
 
@@ -310,6 +327,13 @@ def main() -> None:
     for kind, runs in results.items():
         print(kind.ljust(w) + "".join(f"{np.mean([r['oracle_by_task'].get(i, np.nan) for r in runs]):>6.1f}"
                                        for i in idx))
+    if args.plots:
+        from certify.plots import plot_training_loss
+
+        for kind, runs in losses.items():
+            plot_training_loss(runs, args.plots / kind.replace(":", "-") / "training_loss",
+                               title=f"{kind}: training loss over {len(runs)} seeds")
+        print(f"\nwrote plots under {args.plots}")
     if args.json:
         args.json.write_text(json.dumps({"oracle": args.oracle, "args": vars(args) | {"json": str(args.json)},
                                          "results": results}, indent=1, default=float))

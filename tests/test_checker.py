@@ -237,6 +237,10 @@ def test_cli_check_writes_report_counterexamples_and_plots(cert, oracle, model, 
     # bad input: one line, exit 2
     TrajectorySet(states=np.zeros((3, 3)), actions=np.zeros((2, 2)), lengths=[3], task_index=[5], solved=[False],
                   goal_mask=[False] * 3).save(tmp_path / "dim3.npz")
+    nan = {k: getattr(runs, k) for k in ("states", "actions", "lengths", "task_index", "solved", "goal_mask")}
+    nan["states"] = nan["states"].copy()
+    nan["states"][7, 1] = np.nan
+    np.savez(tmp_path / "nan.npz", **nan, meta=np.array(json.dumps(runs.meta)))
     capsys.readouterr()
     for argv, needle in [
         (["check", "--trajectories", str(tmp_path / "dim3.npz"), "--certificate", str(path), "-o", str(tmp_path / "x")],
@@ -245,6 +249,10 @@ def test_cli_check_writes_report_counterexamples_and_plots(cert, oracle, model, 
           "-o", str(tmp_path / "x")], "no such certificate"),
         (["check", "--trajectories", str(tmp_path / "runs.npz"), "--certificate", str(path), "--threshold", "120",
           "-o", str(tmp_path / "x")], "--threshold"),
+        (["check", "--trajectories", str(tmp_path / "nan.npz"), "--certificate", str(path), "-o", str(tmp_path / "x")],
+         "non-finite"),
+        (["check", "--trajectories", str(tmp_path / "runs.npz"), "--certificate", str(tmp_path / "runs.npz"),
+          "-o", str(tmp_path / "x")], "not a certificate file"),
     ]:
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip()
