@@ -79,9 +79,12 @@ class FeatureMap:
             raise ValueError(f"the certificate expects states of dimension {self.state_dim}, "
                              f"got an array of shape {states.shape}")
         raw = raw_features(states, task_of_state, family, self.use_relative, self.use_index)
-        out = raw - np.asarray(self.mean)  # a new array: raw may be the caller's states
-        out /= np.asarray(self.scale)
-        return out.astype(np.float32)
+        if np.may_share_memory(raw, states):
+            raw = raw - np.asarray(self.mean)  # never modify the caller's states
+        else:
+            raw -= np.asarray(self.mean)
+        raw /= np.asarray(self.scale)
+        return raw.astype(np.float32)
 
     def to_dict(self) -> dict:
         return {"state_dim": self.state_dim, "use_relative": self.use_relative, "use_index": self.use_index,
