@@ -44,6 +44,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -137,12 +138,12 @@ class CheckResult:
     tasks: list[TaskCheck] = field(default_factory=list)
 
     # --- violation masks ------------------------------------------------------------------
-    @property
+    @cached_property
     def violated2(self) -> np.ndarray:
         """Condition-2 violation of every recorded transition (False where not checked; absorbing steps apart)."""
         return self.checked2 & ~(self.margin2 > 0)
 
-    @property
+    @cached_property
     def violated3(self) -> np.ndarray:
         return ~(self.margin3 > 0)
 
