@@ -36,14 +36,17 @@ def _train(algo_name: str, path: Path, **kwargs) -> Path:
 
     algo = getattr(stable_baselines3, algo_name, None) or getattr(sb3_contrib, algo_name)
     env = gym.make("certify/Parking-v0")
+    off_policy = {"learning_starts": 16, "batch_size": 16, "buffer_size": 200}
     settings = {
         "PPO": {"n_steps": 32, "batch_size": 16, "n_epochs": 1},
         "A2C": {"n_steps": 8},
-        "SAC": {"learning_starts": 16, "batch_size": 16, "buffer_size": 200},
-        "TD3": {"learning_starts": 16, "batch_size": 16, "buffer_size": 200},
+        "TRPO": {"n_steps": 32, "batch_size": 16},
+        "ARS": {"n_delta": 2},
+        "SAC": off_policy, "TD3": off_policy, "DDPG": off_policy, "TQC": off_policy, "CrossQ": off_policy,
     }[algo_name]
-    model = algo("MlpPolicy", env, seed=0, device="cpu", **settings, **kwargs)
-    model.learn(40)
+    policy = kwargs.pop("policy", "MlpPolicy")
+    model = algo(policy, env, seed=0, device="cpu", **settings, **kwargs)
+    model.learn(400 if algo_name == "ARS" else 40)
     model.save(path)
     return path
 
@@ -57,23 +60,28 @@ def zips(tmp_path_factory) -> dict[str, Path]:
         "SAC": _train("SAC", d / "sac.zip", policy_kwargs={"net_arch": [16]}),
         "TD3": _train("TD3", d / "td3.zip", policy_kwargs={"net_arch": [16, 16]}),
         "A2C": _train("A2C", d / "a2c.zip"),  # RMSprop optimizer_class in policy_kwargs (a serialized dict)
+        "DDPG": _train("DDPG", d / "ddpg.zip"),
+        "TQC": _train("TQC", d / "tqc.zip", policy_kwargs={"n_quantiles": 5, "net_arch": [8]}),
+        "CrossQ": _train("CrossQ", d / "crossq.zip"),
+        "TRPO": _train("TRPO", d / "trpo.zip", use_sde=True),
+        "ARS": _train("ARS", d / "ars.zip", policy="LinearPolicy"),
     }
 
 
-def _sb3_load(path: Path):
+def _sb3_load(algo: str, path: Path):
+    import sb3_contrib
     import stable_baselines3
 
-    name = path.stem.upper()
-    return getattr(stable_baselines3, name).load(path, device="cpu")
+    return (getattr(stable_baselines3, algo, None) or getattr(sb3_contrib, algo)).load(path, device="cpu")
 
 
-@pytest.mark.parametrize("algo", ["PPO", "SAC", "TD3", "A2C"])
+@pytest.mark.parametrize("algo", ["PPO", "SAC", "TD3", "A2C", "DDPG", "TQC", "CrossQ", "TRPO", "ARS"])
 def test_safe_load_predicts_exactly_like_sb3(zips, parking, algo):
     agent = load_agent(str(zips[algo]), parking)
     info = agent.describe()
     assert info["algorithm"] == algo and info["deterministic"] is True and info["trusted"] is False
     assert info["vecnormalize"] is None and len(info["sha256"]) == 64
-    reference = _sb3_load(zips[algo])
+    reference = _sb3_load(algo, zips[algo])
     obs = _obs_batch()
     np.testing.assert_array_equal(agent.policy(obs), reference.predict(obs, deterministic=True)[0])
     # and along a rollout: the trajectories are those SB3's own predict produces
@@ -400,3 +408,24 @@ def test_oracle_casadi_agent_equals_certify_plan(parking):
     ref, _ = plan_tasks(get_planner("casadi", parking), parking, [0], episodes=1, seed=2)
     assert ts.solved.all()
     np.testing.assert_array_equal(ts.states, ref.states)
+
+
+def test_rollout_cli_agent_options(zips, tmp_path, capsys):
+    out = tmp_path / "runs.npz"
+    assert main(["rollout", "--agent", str(zips["PPO"]), "--stochastic", "--tasks", "0-1", "--episodes", "2",
+                 "--seed", "4", "--quiet", "-o", str(out)]) == 0
+    from certify.trajectories import TrajectorySet
+
+    ts = TrajectorySet.load(out)
+    assert ts.meta["agent"]["deterministic"] is False and ts.meta["agent"]["algorithm"] == "PPO"
+    assert ts.task_index.tolist() == [0, 0, 1, 1]
+    capsys.readouterr()
+    for argv, needle in [
+        (["rollout", "--agent", str(zips["PPO"]), "--policy", "random"], "either --agent or --policy"),
+        (["rollout", "--stochastic"], "apply to --agent"),
+        (["rollout", "--agent", "oracle:"], "name what follows oracle:"),
+        (["rollout", "--agent", str(zips["PPO"]), "--algo", "SAC"], "holds a PPO policy"),
+    ]:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert needle in err and len(err.splitlines()) == 1, (argv, err)
