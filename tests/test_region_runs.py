@@ -31,6 +31,18 @@ def test_adapter_matches_the_certificate(trained, follower_set):
             assert np.allclose(lc.torch_values(torch.as_tensor(s), i).numpy(), cert.values_at(s, i), atol=1e-6)
 
 
+def test_adapter_matches_a_paper_certificate(parking, follower_set):
+    from certify.certificates import train_certificate
+
+    train = follower_set.select(follower_set.task_index < 5)
+    cert, _ = train_certificate(train, parking.family(), model="mlp", param="paper", seed=0, max_steps=50,
+                                min_steps=0)
+    lc = from_certificate(cert)
+    s = follower_set.states[::7]
+    for i in (0, 6):
+        assert np.allclose(lc.values(s, i), cert.values_at(s, i), atol=1e-5)
+
+
 def test_tubes_get_verdicts_and_witnesses_recheck(trained, parking, tmp_path):
     cert, train = trained
     lc = from_certificate(cert)

@@ -12,8 +12,9 @@ A ``BoxProperty`` bundles what the search needs about a scalar function g:
 ``verify_box`` runs falsification first (seeded uniform samples of the box, then
 projected signed-gradient descent on g from the worst of them), then a
 worst-bound-first search: the open boxes with the lowest lower bound are split
-(along the widest dimension relative to the region, or the most influential one,
-width x |dg/dx| at the centre), their children bounded; a child is closed when its
+(``SPLIT_RULES``: "widest", relative to the region; or "gradient", the relative width
+weighted by 1 + the normalized influence width x |dg/dx| at the centre, so that no
+dimension is starved), their children bounded; a child is closed when its
 bound proves the property or it is vacuous. After every round the falsifier runs
 again inside the worst open boxes. Statuses:
 
