@@ -141,7 +141,7 @@ def test_loading_never_runs_code(tmp_path):
             return (print, ("pwned",))
 
     evil = tmp_path / "evil.pt"
-    evil.write_bytes(pickle.dumps({"header": "{}", "state_dict": Boom()}))
+    evil.write_bytes(pickle.dumps({"header": "{}", "state_dict": Boom()}, protocol=2))
     with pytest.raises(CertificateError, match="not a certificate file"):
         load_certificate(evil)
     with pytest.raises(CertificateError, match="no such certificate file"):
