@@ -39,7 +39,7 @@ def result_table(result, title: str) -> Table:
 def run_check(ts, cert, out_dir: Path, threshold: float = 10.0, agent: str | None = None,
               certificate_path: Path | None = None, fmt: str = "parquet", feed: str | None = None,
               inputs: dict | None = None, seeds: dict | None = None, plots: bool = True,
-              unsafe=None) -> CheckArtefacts:
+              unsafe=None, extra: dict | None = None) -> CheckArtefacts:
     """Check ``ts`` against ``cert`` and write ``report.json``, the counterexamples and the plots under ``out_dir``.
 
     ``unsafe`` (a constraint-violation predicate on states, e.g. ``model.violates``) turns on the
@@ -65,6 +65,7 @@ def run_check(ts, cert, out_dir: Path, threshold: float = 10.0, agent: str | Non
                               certificate_sha256=sha, eps=cert.eps_table(tasks_present),
                               provenance=provenance(seeds=seeds, inputs=inputs))
     report["absorbing_failures"] = unsafe is not None
+    report.update(extra or {})
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = [write_json(out_dir / "report.json", report)]
@@ -79,33 +80,52 @@ def run_check(ts, cert, out_dir: Path, threshold: float = 10.0, agent: str | Non
 
 
 def check_command(
-    trajectories: Path = typer.Option(..., "--trajectories", help="trajectory set (.npz) to check"),
-    certificate: Path = typer.Option(..., "--certificate", help="certificate file (.pt) from certify train"),
+    trajectories: Path | None = typer.Option(None, "--trajectories", help="trajectory set (.npz) to check"),
+    agent: str | None = typer.Option(None, "--agent", help="agent to roll out and check: SB3 .zip, "
+                                     "module:function, path.py:function, oracle:casadi|ompl, scripted:NAME"),
+    env: str = typer.Option("parking", "--env", help="environment of the agent"),
+    certificate: Path | None = typer.Option(None, "--certificate",
+                                            help="certificate file (.pt); with --agent, default: the env's "
+                                                 "oracle-trained certificate (cached)"),
     output: Path = typer.Option(..., "-o", "--output", help="folder for report.json, counterexamples, plots"),
+    tasks: str | None = typer.Option(None, "--tasks", help="with --agent: tasks to roll out (default: all)"),
+    episodes: int = typer.Option(1, "--episodes", min=1, help="with --agent: episodes per task"),
+    seed: int = typer.Option(0, "--seed", help="with --agent: seeds start states and stochastic agents"),
+    trust_agent: bool = typer.Option(False, "--trust-agent", help="plain SB3 loading (runs the zip's pickles)"),
+    stochastic: bool = typer.Option(False, "--stochastic", help="sample the agent's actions (default: deterministic)"),
     threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
     fmt: str = typer.Option("parquet", "--format", help="counterexample file format: parquet or npz"),
     feed: str | None = typer.Option(None, "--feed", help="LSTM feeding: single or concatenated"),
     fail_over: float | None = typer.Option(None, "--fail-over", help="exit 1 if the test violation % exceeds this"),
     absorbing: bool = typer.Option(False, "--absorbing", help="count an episode ended by a constraint violation "
                                    "as absorbed there: one condition-2 violation (an extension of Definition 3.2)"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
 ) -> None:
-    """Check trajectories against a certificate (Definition 3.2) and print a per-task table."""
+    """Check trajectories, or an agent's rollouts, against a certificate (Definition 3.2)."""
     from certify.certificates import load_certificate
     from certify.trajectories import TrajectorySet
 
-    ts = TrajectorySet.load(trajectories)
-    cert = load_certificate(certificate)
-    unsafe = None
-    if absorbing:
-        from certify.envs import make_model
+    if (trajectories is None) == (agent is None):
+        fail("give exactly one of --trajectories FILE or --agent SPEC")
+    if agent is not None:
+        art, title = _check_agent(agent, env, certificate, output, tasks, episodes, seed, trust_agent, stochastic,
+                                  threshold, fmt, quiet)
+    else:
+        if certificate is None:
+            fail("--trajectories needs --certificate")
+        ts = TrajectorySet.load(trajectories)
+        cert = load_certificate(certificate)
+        unsafe = None
+        if absorbing:
+            from certify.envs import make_model
 
-        if not cert.env:
-            fail("--absorbing needs the environment's constraints; the certificate names no environment")
-        unsafe = make_model(cert.env, **cert.family_params).violates
-    art = run_check(ts, cert, output, threshold=threshold, certificate_path=certificate, fmt=fmt, feed=feed,
-                    inputs={"trajectories": trajectories, "certificate": certificate}, unsafe=unsafe)
-    r = art.result
-    console.print(result_table(r, f"{trajectories.name} against {cert.kind} (threshold {threshold:g} %)"))
+            if not cert.env:
+                fail("--absorbing needs the environment's constraints; the certificate names no environment")
+            unsafe = make_model(cert.env, **cert.family_params).violates
+        art = run_check(ts, cert, output, threshold=threshold, certificate_path=certificate, fmt=fmt, feed=feed,
+                        inputs={"trajectories": trajectories, "certificate": certificate}, unsafe=unsafe)
+        title = f"{trajectories.name} against {cert.kind} (threshold {threshold:g} %)"
+    console.print(result_table(art.result, title))
     s = art.report["summary"]
     console.print(f"N_pi = {s['violations']} violations in {s['transitions']} checks ({s['violation_pct']:.2f} %), "
                   f"test {s['test']['violation_pct']:.2f} %; {s['passed']}/{s['tasks']} tasks passed; "
@@ -113,7 +133,28 @@ def check_command(
                   f"{100 * s['zero_violation_share']:.0f} % of trajectories without violation")
     console.print(f"wrote {', '.join(str(f) for f in art.files)}")
     if fail_over is not None and s["test"]["violation_pct"] > fail_over:
+        console.print(f"test violation % {s['test']['violation_pct']:.2f} exceeds --fail-over {fail_over:g}")
         raise typer.Exit(1)
+
+
+def _check_agent(spec, env, certificate, output, tasks, episodes, seed, trust, stochastic, threshold, fmt, quiet):
+    """Roll the agent out and check it (one agent, one certificate: files directly under ``output``)."""
+    from certify.cli.compare import certificates_for, load_agents
+    from certify.cli.evaluate import check_agents
+    from certify.envs import make_model
+    from certify.tasks import parse_task_range
+
+    model = make_model(env)
+    indices = parse_task_range(tasks) if tasks else list(range(model.family().n_tasks))
+    agents = load_agents([spec], model, trust, stochastic)
+    bundles = certificates_for(model, [certificate] if certificate else [], quiet)
+    (res,) = check_agents(agents, model, bundles, indices, episodes, seed, threshold, output, quiet=quiet,
+                          single=True, fmt=fmt)
+    art = next(iter(res.checks.values()))
+    res.trajectories.save(Path(output) / "trajectories.npz")
+    art.files.append(Path(output) / "trajectories.npz")
+    return art, f"{res.name} on {env} against {bundles[0].label} {art.result.certificate_kind} " \
+                f"(threshold {threshold:g} %)"
 
 
 def register(app: typer.Typer) -> None:

@@ -1,0 +1,101 @@
+"""check --agent, compare and demo: the user-facing pipeline, on reduced settings."""
+
+import json
+
+import pytest
+
+from certify.certificates import train_certificate
+from certify.cli import main
+from certify.trajectories import TrajectorySet
+
+
+@pytest.fixture(scope="module")
+def cert_path(tmp_path_factory, parking, follower_set):
+    train = follower_set.select(follower_set.task_index < 5)
+    cert, _ = train_certificate(train, parking.family(), model="mlp", seed=0)
+    path = tmp_path_factory.mktemp("cert") / "cert.pt"
+    cert.save(path)
+    return path
+
+
+def test_check_agent_writes_report_counterexamples_and_trajectories(tmp_path, cert_path):
+    out = tmp_path / "res"
+    code = main(["check", "--agent", "scripted:random", "--env", "parking", "--certificate", str(cert_path),
+                 "--tasks", "0-6", "-o", str(out), "--quiet"])
+    assert code == 0
+    report = json.loads((out / "report.json").read_text())
+    assert [t["index"] for t in report["tasks"]] == list(range(7))
+    assert [t["split"] for t in report["tasks"]] == ["train"] * 5 + ["test"] * 2
+    assert report["agent_description"]["kind"] == "scripted"
+    assert report["certificate"]["sha256"] and report["provenance"]["seeds"] == {"rollout": 0}
+    assert (out / "counterexamples.parquet").is_file() and (out / "certificate_values.png").is_file()
+    ts = TrajectorySet.load(out / "trajectories.npz")
+    assert ts.task_index.tolist() == list(range(7))
+    assert report["summary"]["violations"] > 0  # random actions break the certificate
+
+
+def test_fail_over_gates_on_the_test_violation_pct(tmp_path, cert_path):
+    base = ["check", "--agent", "scripted:random", "--certificate", str(cert_path), "--tasks", "0-6", "--quiet"]
+    assert main(base + ["-o", str(tmp_path / "a"), "--fail-over", "100"]) == 0
+    assert main(base + ["-o", str(tmp_path / "b"), "--fail-over", "0"]) == 1
+
+
+def test_compare_draws_figure_2_with_rl_certificates(tmp_path, cert_path):
+    out = tmp_path / "cmp"
+    code = main(["compare", "--agent", "scripted:path-follower", "--agent", "scripted:random", "--certificate",
+                 str(cert_path), "--rl-certificates", "--tasks", "0-6", "--episodes", "1", "-o", str(out), "-q"])
+    assert code == 0
+    report = json.loads((out / "report.json").read_text())
+    rows = {(a["name"], a["certificate"]) for a in report["agents"]}
+    assert ("path-follower", "cert") in rows and ("path-follower", "RL-trained") in rows
+    assert ("random", "cert") in rows  # random solves no training task: no RL-trained certificate
+    by = {(a["name"], a["certificate"]): a for a in report["agents"]}
+    assert not by[("random", "cert")]["solved_all_training"] and by[("path-follower", "cert")]["solved_all_training"]
+    assert by[("random", "cert")]["violation_pct"] > by[("path-follower", "cert")]["violation_pct"]
+    for name in ("violations.png", "violations.svg", "summary.md"):
+        assert (out / name).is_file()
+    assert "![violations](violations.png)" in (out / "summary.md").read_text()
+    assert (out / "agents" / "path-follower" / "RL-trained" / "report.json").is_file()
+
+
+def test_default_certificate_is_trained_once_and_cached(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("CERTIFY_CACHE", str(tmp_path / "cache"))
+    args = ["check", "--agent", "scripted:path-follower", "--tasks", "0-5", "-o"]
+    assert main(args + [str(tmp_path / "one")]) == 0
+    assert "trained now" in capsys.readouterr().err
+    cached = sorted(p.name for p in (tmp_path / "cache").iterdir())
+    assert any(n.endswith(".pt") for n in cached) and any(n.endswith("-oracle.npz") for n in cached)
+    assert main(args + [str(tmp_path / "two")]) == 0
+    assert "cached" in capsys.readouterr().err
+    one = json.loads((tmp_path / "one" / "report.json").read_text())
+    two = json.loads((tmp_path / "two" / "report.json").read_text())
+    assert one["certificate"]["sha256"] == two["certificate"]["sha256"]
+    assert one["summary"] == two["summary"]
+
+
+def test_demo_runs_end_to_end_on_a_reduced_setting(tmp_path):
+    out = tmp_path / "demo"
+    code = main(["demo", "-o", str(out), "--tasks", "0-6", "--episodes", "1", "--oracle-episodes", "1", "-q"])
+    assert code == 0
+    report = json.loads((out / "report.json").read_text())
+    names = {a["name"] for a in report["agents"]}
+    assert "oracle-casadi" in names
+    oracle = [a for a in report["agents"] if a["name"] == "oracle-casadi"][0]
+    assert oracle["solved"] == oracle["test_trajectories"] and oracle["violation_pct"] <= 1.0
+    for name in ("oracle.npz", "certificate.pt", "violations.png", "summary.md"):
+        assert (out / name).is_file()
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["check", "--agent", "missing.zip", "-o", "OUT"], "missing.zip"),
+    (["check", "--agent", "scripted:random", "--env", "nowhere", "-o", "OUT"], "unknown environment"),
+    (["check", "--trajectories", "x.npz", "--agent", "scripted:random", "-o", "OUT"], "exactly one of"),
+    (["compare", "--agent", "scripted:random", "--agent", "scripted:random", "-o", "OUT"], "given twice"),
+    (["compare", "-o", "OUT"], "at least one --agent"),
+])
+def test_bad_input_one_line_exit_2(tmp_path, capsys, argv, needle):
+    argv = [str(tmp_path / "out") if a == "OUT" else a for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()
