@@ -15,12 +15,13 @@ same function the simulator steps). Constraints:
 Objective: sum |U_k|^2 + ``smooth_weight`` sum |U_{k+1} - U_k|^2.
 
 The step count. With a fixed dt the final time is N dt, so "free final time" is a
-choice of N: N = the warm start's step count when the warm start (the adapter's
-scripted controller) reaches the goal within the horizon, else ``steps`` or the
-task horizon. If IPOPT fails (or the replay does), N grows by ``step_growth``
-(capped at the horizon) for up to ``attempts`` tries. The NLP's structure depends
-only on N, so one solver is built per N and reused (start state, goal box and
-workspace box are variable bounds).
+choice of N: N = the warm start's step count (rounded up to a multiple of
+``step_quantum``) when the warm start (the adapter's scripted controller) reaches
+the goal within the horizon, else ``steps`` or the task horizon. If IPOPT fails
+or its plan fails replay, N grows by ``step_growth`` (capped at the horizon) for
+up to ``attempts`` tries. The NLP's structure depends only on N, so one solver
+is built per N and reused (start state, goal box and workspace box are variable
+bounds).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from certify.arrays import namespace
 from certify.envs.base import EnvModel
 from certify.tasks import ReachTask
 from planners.adapter import PlanningAdapter, adapter_for, goal_box
-from planners.base import Candidate, Planner, SearchOutcome, make_settings
+from planners.base import Candidate, Planner, SearchOutcome, make_settings, verify_plan
 
 _SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 _WARM_STARTS = ("policy", "straight")
@@ -50,6 +51,9 @@ class TrajOptSettings:
         steps: the step count N when no warm start fixes it (None: the task horizon).
         step_growth: factor by which N grows after a failed attempt.
         attempts: how many step counts to try.
+        step_quantum: the warm start's step count is rounded up to a multiple of this (capped at the
+            horizon), so that plans of similar length share one built solver; the replay is cut at goal
+            entry anyway.
         goal_shrink: the final state must lie in the goal box with half-widths scaled by this.
         smooth_weight: weight of the action-rate term of the objective.
         max_iter: IPOPT iteration limit per attempt.
@@ -61,6 +65,7 @@ class TrajOptSettings:
     steps: int | None = None
     step_growth: float = 1.25
     attempts: int = 3
+    step_quantum: int = 8
     goal_shrink: float = 0.8
     smooth_weight: float = 1.0
     max_iter: int = 500
@@ -74,8 +79,8 @@ class TrajOptSettings:
             raise ValueError(f"steps must be >= 1, got {self.steps}")
         if not 0.0 < self.goal_shrink <= 1.0:
             raise ValueError(f"goal_shrink must lie in (0, 1], got {self.goal_shrink}")
-        if self.attempts < 1 or self.step_growth < 1.0:
-            raise ValueError("attempts must be >= 1 and step_growth >= 1")
+        if self.attempts < 1 or self.step_growth < 1.0 or self.step_quantum < 1:
+            raise ValueError("attempts and step_quantum must be >= 1 and step_growth >= 1")
 
 
 @dataclass(frozen=True)
@@ -192,7 +197,7 @@ class CasadiPlanner(Planner):
             warm = "policy"
             reached = self._reaches(start, guess, task)
             if reached is not None:
-                n0 = reached
+                n0 = -(-reached // s.step_quantum) * s.step_quantum  # round up: solvers are cached per N
         return self.search_from(start, task, n0, guess, warm)
 
     def search_from(self, start: np.ndarray, task: ReachTask, n0: int, guess: np.ndarray | None,
@@ -207,12 +212,19 @@ class CasadiPlanner(Planner):
             actions, info = self.solve(start, task, n, guess_actions=guess)
             attempts.append(info)
             if actions is not None:
-                candidates.append(Candidate(actions, {"steps_planned": n, "status": info["status"]}))
-                break
+                check = verify_plan(self.model, start, actions, task)
+                if check.ok:
+                    candidates.append(Candidate(actions, {"steps_planned": n, "status": info["status"]}))
+                    break
+                info["replay"] = check.reason
             if n >= task.horizon:
                 break
             n = min(task.horizon, max(n + 1, int(math.ceil(n * s.step_growth))))
         info = {"warm_start": warm, "attempts": attempts, "iterations": sum(a.get("iterations", 0) for a in attempts)}
+        if not candidates and any("replay" in a for a in attempts):
+            steps = ", ".join(str(a["steps"]) for a in attempts)
+            return SearchOutcome([], f"IPOPT plans failed replay verification (N = {steps}): "
+                                     f"{attempts[-1].get('replay', attempts[-1]['status'])}", info)
         if not candidates:
             last = attempts[-1]["status"] if attempts else "not run"
             steps = ", ".join(str(a["steps"]) for a in attempts)

@@ -172,6 +172,22 @@ def test_unverified_candidates_are_never_returned(model, family):
     assert_solves(model, task, start, res.trajectory)
 
 
+def test_casadi_retries_longer_plans_when_replay_fails(model, family, monkeypatch):
+    planner = get_planner("casadi", model, attempts=3)
+    tried = []
+
+    def standing_still(start, task, n, guess_actions=None, guess_states=None):
+        tried.append(n)
+        return np.zeros((n, 2)), {"status": "Solve_Succeeded", "steps": n, "iterations": 0}
+
+    monkeypatch.setattr(planner, "solve", standing_still)
+    task = family.task(0)
+    res = planner.plan(start_states(family, [0], 1, seed=0)[0], task)
+    assert not res.success and res.trajectory is None
+    assert "failed replay verification" in res.reason and "does not reach the goal" in res.reason
+    assert len(tried) == 3 and tried == sorted(tried) and tried[-1] <= task.horizon
+
+
 def test_verify_plan_rejects_plans_beyond_the_horizon(model, family):
     task = family.task(0)
     start = start_states(family, [0], 1, seed=0)[0]

@@ -43,7 +43,7 @@ def results_table(results, family, title: str) -> Table:
     """One row per (task, episode): solved, steps, horizon, planning time, reason."""
     table = Table(title=title)
     for col, just in (("task", "right"), ("split", "left"), ("episode", "right"), ("solved", "left"),
-                      ("steps", "right"), ("horizon", "right"), ("time [s]", "right"), ("reason", "left")):
+                      ("steps", "right"), ("horizon", "right"), ("time (s)", "right"), ("reason", "left")):
         table.add_column(col, justify=just)
     for r in results:
         res = r.result
