@@ -106,20 +106,11 @@ class OmplPlanner(Planner):
             return SearchOutcome([], f"all {st.goal_probes} sampled goal states violate the constraints "
                                      "(the goal region lies inside an obstacle)")
 
-        space = ob.RealVectorStateSpace(d + 1)
-        bounds = ob.RealVectorBounds(d + 1)
-        for k in range(d):
-            bounds.setLow(k, float(lo[k]))
-            bounds.setHigh(k, float(hi[k]))
-        bounds.setLow(d, 0.0)
-        bounds.setHigh(d, task.horizon * tau_step + 1e-9)
-        space.setBounds(bounds)
+        tau_max = task.horizon * tau_step
+        space = ob.RealVectorStateSpace(d + 1)  # the model state and the elapsed time
+        space.setBounds(_bounds(np.append(lo, 0.0), np.append(hi, tau_max + 1e-9)))
         cspace = oc.RealVectorControlSpace(space, m)
-        cb = ob.RealVectorBounds(m)
-        for k in range(m):
-            cb.setLow(k, float(model.action_low[k]))
-            cb.setHigh(k, float(model.action_high[k]))
-        cspace.setBounds(cb)
+        cspace.setBounds(_bounds(model.action_low, model.action_high))
         ss = oc.SimpleSetup(cspace)
         si = ss.getSpaceInformation()
         counts = {"propagations": 0, "validity_checks": 0, "exact_checks": 0}
@@ -161,7 +152,7 @@ class OmplPlanner(Planner):
             s0[k] = float(start[k])
         s0[d] = 0.0
         ss.setStartState(s0)
-        goal = _goal_class()(si, task, d, g_lo, g_hi, task.horizon * tau_step, rng)
+        goal = _goal_class()(si, task, d, g_lo, g_hi, tau_max, rng)
         ss.setGoal(goal)
         planner = oc.RRT(si)
         planner.setGoalBias(st.goal_bias)
@@ -178,6 +169,17 @@ class OmplPlanner(Planner):
         actions = np.asarray(actions, dtype=np.float64).reshape(-1, m)
         info["controls"] = int(path.getControlCount())
         return SearchOutcome([Candidate(actions, {"steps_planned": len(actions)})], "", info)
+
+
+def _bounds(low, high):
+    """OMPL ``RealVectorBounds`` of the box [low, high]."""
+    from ompl import base as ob
+
+    bounds = ob.RealVectorBounds(len(low))
+    for k, (a, b) in enumerate(zip(low, high, strict=True)):
+        bounds.setLow(k, float(a))
+        bounds.setHigh(k, float(b))
+    return bounds
 
 
 @functools.cache
