@@ -10,8 +10,19 @@ from hypothesis import strategies as st
 from torch import nn
 
 from certify.arrays import namespace
-from verifiers.bounds import (BOUND_METHODS, ElementwiseAffine, compile_network, crown_bounds, evaluate,
-                              interval_bounds, linear_bounds, parallel_relaxation, RELU, SIGMOID, TANH)
+from verifiers.bounds import (
+    BOUND_METHODS,
+    RELU,
+    SIGMOID,
+    TANH,
+    ElementwiseAffine,
+    compile_network,
+    crown_bounds,
+    evaluate,
+    interval_bounds,
+    linear_bounds,
+    parallel_relaxation,
+)
 from verifiers.intervals import Interval, cos, sin, tan
 
 ACTIVATIONS = [nn.ReLU, nn.Tanh, nn.Sigmoid, nn.Softplus]
@@ -29,7 +40,7 @@ def one_thread():
 def random_network(seed: int, dims: list[int], act: type, final_act: bool) -> nn.Sequential:
     torch.manual_seed(seed)
     layers: list[nn.Module] = [ElementwiseAffine(torch.rand(dims[0]) + 0.5, torch.randn(dims[0]))]
-    for a, b in zip(dims[:-1], dims[1:]):
+    for a, b in zip(dims[:-1], dims[1:], strict=True):
         layers += [nn.Linear(a, b), act()]
     layers = layers if final_act else layers[:-1]
     return nn.Sequential(*layers).double()

@@ -35,7 +35,7 @@ def test_a_certificate_is_found_for_the_theorem_3_3_construction(basis):
         assert np.all(v >= 0)
         out = ~seg.in_goal[:-1] & ~seg.in_goal[1:]
         assert np.all((v[:-1] - v[1:] - eps(seg.task_index))[out] > 0)
-    for a, b in zip(segs[:-1], segs[1:]):  # condition 3
+    for a, b in zip(segs[:-1], segs[1:], strict=True):  # condition 3
         assert c.values_at(a.states[-1:], a.task_index)[0] > c.values_at(b.states[:1], b.task_index)[0]
 
 

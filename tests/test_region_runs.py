@@ -7,8 +7,14 @@ import pytest
 import torch
 
 from verifiers.box_conditions import NetworkPolicy, from_certificate
-from verifiers.region_runs import (RunSettings, parse_box, plot_regions, regions_from_spec, run_regions,
-                                   write_verify_json)
+from verifiers.region_runs import (
+    RunSettings,
+    parse_box,
+    plot_regions,
+    regions_from_spec,
+    run_regions,
+    write_verify_json,
+)
 from verifiers.regions import SearchSettings
 
 

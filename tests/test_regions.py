@@ -7,8 +7,15 @@ from torch import nn
 
 from certify.tasks import BoxRegion
 from verifiers.bounds import ElementwiseAffine
-from verifiers.box_conditions import (FixedAction, LayeredCertificate, NetworkPolicy, boundary, box_inside_goal,
-                                      decrease, nonnegativity)
+from verifiers.box_conditions import (
+    FixedAction,
+    LayeredCertificate,
+    NetworkPolicy,
+    boundary,
+    box_inside_goal,
+    decrease,
+    nonnegativity,
+)
 from verifiers.regions import BoxProperty, SearchSettings, Status, verify_box
 
 GOAL = BoxRegion(center=(0.0, 0.0), half_width=(0.1, 0.1))

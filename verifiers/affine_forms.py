@@ -20,8 +20,9 @@ its successors in the state box's symbols: what condition 2's coupled bound
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import torch
 
@@ -54,29 +55,30 @@ class AffineForm:
 
     def interval(self) -> Interval:
         r = self.radius
-        return Interval(self.centre - r - ROUND * (self.centre.abs() + r), self.centre + r + ROUND * (self.centre.abs() + r))
+        pad = ROUND * (self.centre.abs() + r)
+        return Interval(self.centre - r - pad, self.centre + r + pad)
 
-    def _rounded(self) -> "AffineForm":
+    def _rounded(self) -> AffineForm:
         pad = ROUND * (self.centre.abs() + self.radius) + 1e-300
         return AffineForm(self.centre, self.gens, self.err + pad)
 
     # --- arithmetic ----------------------------------------------------------------------------------
-    def __add__(self, other: Any) -> "AffineForm":
+    def __add__(self, other: Any) -> AffineForm:
         o = _coerce(other, self)
         return AffineForm(self.centre + o.centre, self.gens + o.gens, self.err + o.err)._rounded()
 
     __radd__ = __add__
 
-    def __neg__(self) -> "AffineForm":
+    def __neg__(self) -> AffineForm:
         return AffineForm(-self.centre, -self.gens, self.err)
 
-    def __sub__(self, other: Any) -> "AffineForm":
+    def __sub__(self, other: Any) -> AffineForm:
         return self + (-_coerce(other, self))
 
-    def __rsub__(self, other: Any) -> "AffineForm":
+    def __rsub__(self, other: Any) -> AffineForm:
         return _coerce(other, self) - self
 
-    def __mul__(self, other: Any) -> "AffineForm":
+    def __mul__(self, other: Any) -> AffineForm:
         if not isinstance(other, AffineForm):
             s = torch.as_tensor(other, dtype=torch.float64)
             return AffineForm(self.centre * s, self.gens * s[..., None], self.err * s.abs())._rounded()
@@ -88,12 +90,12 @@ class AffineForm:
 
     __rmul__ = __mul__
 
-    def __truediv__(self, other: Any) -> "AffineForm":
+    def __truediv__(self, other: Any) -> AffineForm:
         if not isinstance(other, AffineForm):
             return self * (1.0 / torch.as_tensor(other, dtype=torch.float64))
         return self * reciprocal(other)
 
-    def __rtruediv__(self, other: Any) -> "AffineForm":
+    def __rtruediv__(self, other: Any) -> AffineForm:
         return _coerce(other, self) * reciprocal(self)
 
 

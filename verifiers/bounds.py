@@ -24,8 +24,8 @@ multiple of the float64 rounding error of the quantities involved.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Iterable, Sequence
 
 import torch
 from torch import nn
@@ -130,7 +130,8 @@ SIGMOID = Activation("Sigmoid", torch.sigmoid, lambda z: torch.sigmoid(z) * (1.0
 
 def _linear_op(layer: nn.Linear) -> list[Op]:
     w = layer.weight.detach().to(torch.float64)
-    b = layer.bias.detach().to(torch.float64) if layer.bias is not None else torch.zeros(w.shape[0], dtype=torch.float64)
+    b = (layer.bias.detach().to(torch.float64) if layer.bias is not None
+         else torch.zeros(w.shape[0], dtype=torch.float64))
     return [AffineOp(w, b)]
 
 
@@ -313,7 +314,8 @@ class LinearBounds:
         c, r = ((low + high) / 2)[:, :, None], ((high - low) / 2)[:, :, None]
         lo = (self.a_lo @ c).squeeze(-1) - (self.a_lo.abs() @ r).squeeze(-1) + self.c_lo
         hi = (self.a_hi @ c).squeeze(-1) + (self.a_hi.abs() @ r).squeeze(-1) + self.c_hi
-        mag = torch.maximum((self.a_lo.abs() @ (c.abs() + r)).squeeze(-1), (self.a_hi.abs() @ (c.abs() + r)).squeeze(-1))
+        extent = c.abs() + r
+        mag = torch.maximum((self.a_lo.abs() @ extent).squeeze(-1), (self.a_hi.abs() @ extent).squeeze(-1))
         pad = ROUNDING * (mag + self.c_lo.abs() + self.c_hi.abs()) + self.slack + TINY
         return lo - pad, hi + pad
 
@@ -329,7 +331,7 @@ def _backward(ops: Sequence[Op], relaxations: Sequence[Relaxation | None], batch
     a_lo: torch.Tensor | None = None  # None: the identity
     a_hi: torch.Tensor | None = None
     c_lo = c_hi = mag = torch.zeros((), dtype=torch.float64)
-    for op, rel in zip(reversed(ops), reversed(relaxations)):
+    for op, rel in zip(reversed(ops), reversed(relaxations), strict=True):
         if isinstance(op, AffineOp):
             if a_lo is None:
                 a_lo = a_hi = op.weight.expand(batch, *op.weight.shape)

@@ -39,16 +39,24 @@ Condition 2's lower bound over a box S is the better of two sound bounds:
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 from torch import nn
 
 from verifiers.affine_forms import AffineForm, affine_namespace, constant_forms, from_box
-from verifiers.bounds import (BOUND_METHODS, ROUNDING, ElementwiseAffine, LinearBounds, compile_network, evaluate,
-                              linear_bounds)
+from verifiers.bounds import (
+    BOUND_METHODS,
+    ROUNDING,
+    ElementwiseAffine,
+    LinearBounds,
+    compile_network,
+    evaluate,
+    linear_bounds,
+)
 from verifiers.intervals import Interval, successor_box
 from verifiers.regions import BoxProperty
 
@@ -277,7 +285,8 @@ class DecreaseCondition:
         box = forms.interval()
         finite = _finite(box) & torch.isfinite(forms.gens).flatten(1).all(-1) & torch.isfinite(forms.err).all(-1)
         now, _ = linear_bounds(ops, low, high)
-        then, _ = linear_bounds(ops, torch.where(finite[:, None], box.lo, low), torch.where(finite[:, None], box.hi, high))
+        then, _ = linear_bounds(ops, torch.where(finite[:, None], box.lo, low),
+                                torch.where(finite[:, None], box.hi, high))
         lb = self._coupled(now, then, forms, low, high)
         return torch.where(finite, lb, torch.full_like(lb, -float("inf")))
 

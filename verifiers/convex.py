@@ -21,9 +21,9 @@ positive: the trajectory segments that no certificate of the class can order
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from itertools import combinations_with_replacement
-from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -139,7 +139,7 @@ def synthesize(segments: Sequence[Segment], relative: Callable[[np.ndarray, int]
     pairs = [(k, m) for k, a in enumerate(segments) for m, c in enumerate(segments) if c.task_index == a.task_index + 1]
     boundary = [value(k, -1) - value(m, 0) for k, m in pairs]
     all_phi = np.concatenate(phis)
-    all_col = np.concatenate([np.full(len(p), col[s.task_index]) for p, s in zip(phis, segments)])
+    all_col = np.concatenate([np.full(len(p), col[s.task_index]) for p, s in zip(phis, segments, strict=True)])
     nonneg = all_phi @ w + b[all_col] >= 0
     norm = [cp.abs(w) <= 1, cp.abs(b) <= offset_bound]
 
@@ -165,7 +165,9 @@ def synthesize(segments: Sequence[Segment], relative: Callable[[np.ndarray, int]
     elastic.solve(solver=cp.CLARABEL)
     conflicts: list[Conflict] = []
     if s_dec.value is not None:
-        conflicts += [Conflict("decrease", k, j, None, float(v)) for (k, j), v in zip(dec_rows, s_dec.value) if v > slack_tol]
+        conflicts += [Conflict("decrease", k, j, None, float(v))
+                      for (k, j), v in zip(dec_rows, s_dec.value, strict=True) if v > slack_tol]
     if len(pairs) and s_bnd.value is not None:
-        conflicts += [Conflict("boundary", k, -1, m, float(v)) for (k, m), v in zip(pairs, s_bnd.value) if v > slack_tol]
+        conflicts += [Conflict("boundary", k, -1, m, float(v))
+                      for (k, m), v in zip(pairs, s_bnd.value, strict=True) if v > slack_tol]
     return SynthesisResult(False, margin, None, conflicts, status=f"{prob.status}; elastic {elastic.status}")

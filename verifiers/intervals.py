@@ -18,8 +18,9 @@ actions to a box containing every successor state.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import torch
 
@@ -68,12 +69,12 @@ class Interval:
 
     # --- construction and queries ---------------------------------------------------------------
     @classmethod
-    def point(cls, x: Any) -> "Interval":
+    def point(cls, x: Any) -> Interval:
         t = _tensor(x)
         return cls(t, t)
 
     @classmethod
-    def around(cls, center: Any, radius: Any) -> "Interval":
+    def around(cls, center: Any, radius: Any) -> Interval:
         c, r = _tensor(center), _tensor(radius)
         return cls(_down(c - r), _up(c + r))
 
@@ -94,30 +95,30 @@ class Interval:
         t = _tensor(x)
         return (t >= self.lo) & (t <= self.hi)
 
-    def __getitem__(self, index: Any) -> "Interval":
+    def __getitem__(self, index: Any) -> Interval:
         return Interval(self.lo[index], self.hi[index])
 
     def __repr__(self) -> str:
         return f"Interval(lo={self.lo.tolist()}, hi={self.hi.tolist()})"
 
     # --- arithmetic ------------------------------------------------------------------------------
-    def __add__(self, other: Any) -> "Interval":
+    def __add__(self, other: Any) -> Interval:
         o = as_interval(other)
         return Interval(_down(self.lo + o.lo), _up(self.hi + o.hi))
 
     __radd__ = __add__
 
-    def __neg__(self) -> "Interval":
+    def __neg__(self) -> Interval:
         return Interval(-self.hi, -self.lo)
 
-    def __sub__(self, other: Any) -> "Interval":
+    def __sub__(self, other: Any) -> Interval:
         o = as_interval(other)
         return Interval(_down(self.lo - o.hi), _up(self.hi - o.lo))
 
-    def __rsub__(self, other: Any) -> "Interval":
+    def __rsub__(self, other: Any) -> Interval:
         return as_interval(other) - self
 
-    def __mul__(self, other: Any) -> "Interval":
+    def __mul__(self, other: Any) -> Interval:
         o = as_interval(other)
         products = torch.stack(torch.broadcast_tensors(self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi))
         products = torch.nan_to_num(products, nan=0.0, posinf=_INF, neginf=-_INF)  # 0 * inf: the factor 0 is exact
@@ -125,14 +126,14 @@ class Interval:
 
     __rmul__ = __mul__
 
-    def reciprocal(self) -> "Interval":
+    def reciprocal(self) -> Interval:
         """1 / x; unbounded where the interval contains 0."""
         has_zero = (self.lo <= 0) & (self.hi >= 0)
         lo = torch.where(has_zero, torch.full_like(self.lo, -_INF), _down(1.0 / self.hi))
         hi = torch.where(has_zero, torch.full_like(self.hi, _INF), _up(1.0 / self.lo))
         return Interval(lo, hi)
 
-    def __truediv__(self, other: Any) -> "Interval":
+    def __truediv__(self, other: Any) -> Interval:
         o = as_interval(other)
         exact = (o.lo == o.hi) & (o.lo != 0)
         if bool(exact.all()):  # division by a constant: one rounding, not two
@@ -140,10 +141,10 @@ class Interval:
             return Interval(_down(q.min(0).values), _up(q.max(0).values))
         return self * o.reciprocal()
 
-    def __rtruediv__(self, other: Any) -> "Interval":
+    def __rtruediv__(self, other: Any) -> Interval:
         return as_interval(other) / self
 
-    def __pow__(self, exponent: int) -> "Interval":
+    def __pow__(self, exponent: int) -> Interval:
         if not isinstance(exponent, int) or exponent < 0:
             raise ValueError(f"intervals support non-negative integer powers only, got {exponent!r}")
         if exponent == 0:

@@ -24,7 +24,8 @@ are refused (their action is not a function of the state).
 from __future__ import annotations
 
 import copy
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch

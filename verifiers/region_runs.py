@@ -19,9 +19,10 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -88,11 +89,13 @@ def _tube(arg: str, tasks: Sequence[int], family: Any, trajectories: Any, has_ag
 
 def _start(arg: str, tasks: Sequence[int], family: Any, trajectories: Any, has_agent: bool) -> list[Region]:
     if not has_agent:
-        raise ValueError("start regions need an agent (--agent): a trajectory's fixed action does not cover a start set")
+        raise ValueError("start regions need an agent (--agent): a trajectory's fixed action does not cover "
+                         "a start set")
     out = []
     for i in tasks:
         init = family.task(int(i)).init
-        out.append(Region(int(i), np.asarray(init.low, float), np.asarray(init.high, float), None, f"start set of task {i}"))
+        out.append(Region(int(i), np.asarray(init.low, float), np.asarray(init.high, float), None,
+                          f"start set of task {i}"))
     return out
 
 

@@ -31,9 +31,9 @@ from __future__ import annotations
 import heapq
 import itertools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Callable
 
 import numpy as np
 import torch
@@ -245,7 +245,8 @@ def _search(prop: BoxProperty, low, high, settings: SearchSettings) -> RegionRes
         boxes += lo.shape[0]
         with torch.no_grad():
             lb = prop.lower_bound(lo, hi).reshape(-1).to(torch.float64)
-            vac = prop.vacuous(lo, hi).reshape(-1) if prop.vacuous is not None else torch.zeros_like(lb, dtype=torch.bool)
+            vac = (prop.vacuous(lo, hi).reshape(-1) if prop.vacuous is not None
+                   else torch.zeros_like(lb, dtype=torch.bool))
         lb = torch.nan_to_num(lb, nan=-float("inf"))
         return lb, vac | prop.proved(lb)
 
@@ -272,7 +273,7 @@ def _search(prop: BoxProperty, low, high, settings: SearchSettings) -> RegionRes
         can = (rel > settings.min_width) & splittable
         score = score.masked_fill(~can, -1.0)
         ok = can.any(-1)
-        stuck.extend(p[0] for p, k in zip(popped, ok.tolist()) if not k)
+        stuck.extend(p[0] for p, k in zip(popped, ok.tolist(), strict=True) if not k)
         lo, hi = lo[ok], hi[ok]
         if lo.shape[0]:
             dim = score[ok].argmax(-1)
