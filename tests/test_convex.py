@@ -24,10 +24,11 @@ def straight(i: int) -> Segment:
     return Segment(states, i, np.abs(states[:, 0]) <= 0.05)
 
 
+@pytest.mark.parametrize("structure", ["offsets", "levels"])
 @pytest.mark.parametrize("basis", ["affine", "quadratic"])
-def test_a_certificate_is_found_for_the_theorem_3_3_construction(basis):
+def test_a_certificate_is_found_for_the_theorem_3_3_construction(basis, structure):
     segs = [straight(i) for i in range(5)]
-    res = synthesize(segs, relative, eps, basis=basis)
+    res = synthesize(segs, relative, eps, basis=basis, structure=structure)
     assert res.feasible and res.margin > 0 and not res.conflicts
     c = res.certificate
     for seg in segs:
@@ -39,12 +40,53 @@ def test_a_certificate_is_found_for_the_theorem_3_3_construction(basis):
         assert c.values_at(a.states[-1:], a.task_index)[0] > c.values_at(b.states[:1], b.task_index)[0]
 
 
-def test_a_planted_loop_is_reported_as_the_conflict():
+@pytest.mark.parametrize("structure", ["offsets", "levels"])
+def test_a_planted_loop_is_reported_as_the_conflict(structure):
     segs = [straight(i) for i in range(3)]
     x = [-1.0, -0.8, -0.6, -0.8, -0.6, -0.4, -0.2, 0.0]  # returns to -0.8: steps 1 -> 2 -> 3 form a loop
     looped = np.array(x)[:, None]
     segs.append(Segment(looped, 0, np.abs(looped[:, 0]) <= 0.05))
-    res = synthesize(segs, relative, eps, basis="quadratic")
+    res = synthesize(segs, relative, eps, basis="quadratic", structure=structure)
     assert not res.feasible and res.certificate is None
     assert res.conflicts
     assert all(c.kind == "decrease" and c.trajectory == 3 and c.step in (1, 2, 3) for c in res.conflicts)
+
+
+def test_parking_convex_certificate_plugs_into_the_checker_and_region_verification(parking, follower_set, tmp_path):
+    from verifiers.box_conditions import FixedAction, decrease
+    from verifiers.convex import load_convex_certificate, synthesize_for_family
+    from verifiers.empirical import check
+    from verifiers.regions import SearchSettings, Status, verify_box
+
+    family = parking.family()
+    train = follower_set.select(follower_set.task_index < 5)
+    res = synthesize_for_family(train, family, basis="affine", env="parking")
+    assert res.feasible, res.to_dict()
+    cert = load_convex_certificate(res.certificate.save(tmp_path / "convex.json"), family)
+    assert np.allclose(cert.values(train), res.certificate.values(train))
+    result = check(cert, train, family)
+    assert result.count(2) == 0 and result.count(1) == 0
+    lc = cert.layered()
+    tr = train[0]
+    s, a = tr.states[3], tr.actions[3]
+    prop = decrease(lc, tr.task_index, parking, FixedAction(tuple(a)), family.task(tr.task_index).goal)
+    out = verify_box(prop, s - 0.005, s + 0.005, SearchSettings(timeout_s=20))
+    assert out.status in (Status.VERIFIED, Status.FALSIFIED)
+    if out.status is Status.VERIFIED:  # then no sample of the box violates it
+        pts = np.random.default_rng(0).uniform(s - 0.005, s + 0.005, size=(5000, 4))
+        assert not prop.violated(prop.check(pts)).any()
+
+
+def test_levels_structure_generalizes_to_unseen_parking_tasks(parking, follower_set):
+    """Path-follower trajectories: trained on tasks 0..4, checked on 5..7 (the levels carry the task index)."""
+    from verifiers.convex import synthesize_for_family
+    from verifiers.empirical import check
+
+    family = parking.family()
+    res = synthesize_for_family(follower_set.select(follower_set.task_index < 5), family, basis="quadratic",
+                                structure="levels")
+    assert res.feasible and res.certificate.kind == "convex-levels-quadratic"
+    test = follower_set.select(follower_set.task_index >= 5)
+    result = check(res.certificate, test, family)
+    assert result.count(1) == 0 and result.count(3) == 0
+    assert result.violation_pct < 5.0

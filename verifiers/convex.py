@@ -11,6 +11,14 @@ program (solved by Clarabel) over w, b and a margin t:
       C(last of i, i) - C(first of i+1, i+1) >= t   every pair of trajectories of consecutive tasks (condition 3)
       -1 <= w <= 1,  -B <= b_i <= B,  t <= 1     (normalization: the class is bounded)
 
+A second structure, ``levels`` (``STRUCTURES``), is the structured certificate's
+construction made linear: C(s, i) = x_{i+1} + (x_i - x_{i+1}) V(s, i) with fixed
+levels x_i = 1/(1+i) and V = w . phi(z) constrained to [delta, 1 - delta] at every
+training state; condition 2 becomes w . (phi_j - phi_{j+1}) >= eps_i / (x_i - x_{i+1}) + t
+and conditions 1 and 3 hold wherever V stays in range, for unseen task indices too
+(the ``offsets`` structure reuses the last synthesized offset for unseen tasks, so its
+condition 3 fails across test-task boundaries).
+
 t* > 0 gives a certificate satisfying every constraint strictly. When t* <= 0 no
 certificate of the class orders the transitions with their margins; the
 elastic problem (minimize the total slack that the decrease and boundary
@@ -21,11 +29,16 @@ positive: the trajectory segments that no certificate of the class can order
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from itertools import combinations_with_replacement
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+
+from certify.certificates.features import task_runs
 
 
 def affine_features(z: np.ndarray) -> np.ndarray:
@@ -57,18 +70,123 @@ class Segment:
 
 @dataclass
 class ConvexCertificate:
-    """C(s, i) = w . phi(relative(s, i)) + b_i (b_i beyond the training tasks: the last one's)."""
+    """C(s, i) = w . phi(relative(s, i)) + b_i (b_i beyond the synthesized tasks: the last one's).
+
+    With a ``family`` it also offers what ``verifiers.empirical.check`` needs (``kind``,
+    ``check_input``, ``values``, ``eps_of``, ``bounds``), so the empirical checker takes it
+    like a neural certificate; with the ``affine`` basis ``layered()`` gives it to region
+    verification (``verifiers.box_conditions``).
+    """
 
     weights: np.ndarray
     offsets: dict[int, float]
     basis: str
     relative: Callable[[np.ndarray, int], np.ndarray]
     eps: Callable[[int], float]
+    family: Any = None
+    state_dim: int | None = None
+    env: str | None = None
+    training: dict = field(default_factory=dict)
+    structure: str = "offsets"
+    """"offsets" or "levels" (``STRUCTURES``)."""
+
+    @property
+    def kind(self) -> str:
+        return f"convex-{self.structure}-{self.basis}"
+
+    def offset(self, i: int) -> float:
+        return self.offsets.get(int(i), self.offsets[max(self.offsets)])
 
     def values_at(self, states: np.ndarray, i: int) -> np.ndarray:
         phi = FEATURE_BASES[self.basis](self.relative(np.asarray(states, dtype=np.float64), int(i)))
-        b = self.offsets.get(int(i), self.offsets[max(self.offsets)])
-        return phi @ self.weights + b
+        if self.structure == "levels":
+            return level(i + 1) + level_gap(i) * (phi @ self.weights)
+        return phi @ self.weights + self.offset(i)
+
+    # --- what the empirical checker needs ----------------------------------------------------------
+    def check_input(self, ts: Any) -> None:
+        if self.state_dim is not None and ts.state_dim != self.state_dim:
+            raise ValueError(f"the certificate ({self.kind}) expects states of dimension {self.state_dim}, "
+                             f"the trajectory set has dimension {ts.state_dim}")
+
+    def values(self, ts: Any, feed: str | None = None) -> np.ndarray:
+        """C at every state of a trajectory set (flat, aligned with ``ts.states``)."""
+        out = np.empty(len(ts.states), dtype=np.float64)
+        for a, b, i in task_runs(np.repeat(ts.task_index, ts.lengths)):
+            out[a:b] = self.values_at(ts.states[a:b], i)
+        return out
+
+    def eps_of(self, task_index: np.ndarray) -> np.ndarray:
+        task_index = np.asarray(task_index, dtype=np.int64)
+        uniq, inv = np.unique(task_index, return_inverse=True)
+        return np.array([self.eps(int(i)) for i in uniq], dtype=np.float64)[inv.reshape(task_index.shape)]
+
+    def bounds(self, task_index: np.ndarray) -> None:
+        return None
+
+    def eps_table(self, indices: Sequence[int]) -> dict[str, float]:
+        return {str(i): float(self.eps(int(i))) for i in indices}
+
+    # --- region verification --------------------------------------------------------------------------
+    def layered(self) -> Any:
+        """A ``LayeredCertificate`` (affine basis only: C is then affine in the state where ``relative`` is)."""
+        from verifiers.box_conditions import LayeredCertificate, affine_layer
+
+        if self.basis != "affine" or self.state_dim is None:
+            raise ValueError(f"region verification of a convex certificate needs the affine basis and a known state "
+                             f"dimension; this one is {self.kind} (products of coordinates are not boundable layers)")
+        d = self.state_dim
+
+        def layers(i: int) -> list:
+            return [affine_layer(lambda s: self.values_at(s, i)[:, None], d)]
+
+        return LayeredCertificate(layers, self.eps, lambda s, i: self.values_at(s, i))
+
+    # --- files -------------------------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "basis": self.basis, "structure": self.structure, "weights": self.weights.tolist(),
+                "offsets": {str(k): v for k, v in self.offsets.items()}, "state_dim": self.state_dim,
+                "env": self.env, "training": self.training}
+
+    def save(self, path: str | Path) -> Path:
+        """JSON with the weights, offsets and basis (the family and the margin rule are rebuilt on load)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_dict(), indent=1))
+        return path
+
+
+def margin_eps(family: Any, margins: Any = None) -> Callable[[int], float]:
+    """eps_i of the project's margin rule (``certify.certificates.MarginRule``) for a family's horizons."""
+    from certify.certificates.margins import MarginRule
+
+    rule = margins if margins is not None else MarginRule()
+    return lambda i: float(rule.eps(int(i), family.horizon(int(i))))
+
+
+def load_convex_certificate(path: str | Path, family: Any, margins: Any = None) -> ConvexCertificate:
+    """Read ``save``'s JSON for the given family (its relative coordinates and horizons)."""
+    d = json.loads(Path(path).read_text())
+    return ConvexCertificate(np.asarray(d["weights"], dtype=np.float64), {int(k): float(v) for k, v in
+                             d["offsets"].items()}, d["basis"], family.to_relative, margin_eps(family, margins),
+                             family, d.get("state_dim"), d.get("env"), d.get("training") or {},
+                             d.get("structure", "offsets"))
+
+
+def synthesize_for_family(ts: Any, family: Any, basis: str = "quadratic", margins: Any = None,
+                          env: str | None = None, structure: str = "offsets") -> SynthesisResult:
+    """``synthesize`` over a trajectory set of a task family: its goal sets, relative coordinates and margins."""
+    if family.relative is None:
+        raise ValueError("convex synthesis works in task-relative coordinates; this family has none")
+    segs = segments_from(ts, lambda s, i: family.task(i).goal.contains(s))
+    eps = margin_eps(family, margins)
+    res = synthesize(segs, family.to_relative, eps, basis=basis, structure=structure)
+    if res.certificate is not None:
+        c = res.certificate
+        res.certificate = ConvexCertificate(c.weights, c.offsets, basis, family.to_relative, eps, family,
+                                            int(ts.state_dim), env, {"margin": res.margin, "status": res.status},
+                                            structure)
+    return res
 
 
 @dataclass(frozen=True)
@@ -111,14 +229,39 @@ def segments_from(trajectories: Iterable, goal_contains: Callable[[np.ndarray, i
     return out
 
 
+def level(i: int) -> float:
+    """x_i = 1 / (1 + i): the levels of the ``levels`` structure (as in ``certify.certificates.MarginRule``)."""
+    return 1.0 / (1.0 + i)
+
+
+def level_gap(i: int) -> float:
+    """x_i - x_{i+1}."""
+    return 1.0 / ((1.0 + i) * (2.0 + i))
+
+
+STRUCTURES = ("offsets", "levels")
+"""``offsets``: C = w . phi + b_i (offsets learned per synthesized task; unseen tasks reuse the last);
+``levels``: C = x_{i+1} + (x_i - x_{i+1}) V with V = w . phi kept in [delta, 1 - delta] at the training states,
+so conditions 1 and 3 hold wherever V stays in that range, for every task index (the structured certificate's
+construction, linear in w)."""
+
+
 def synthesize(segments: Sequence[Segment], relative: Callable[[np.ndarray, int], np.ndarray],
-               eps: Callable[[int], float], basis: str = "quadratic", offset_bound: float = 10.0,
+               eps: Callable[[int], float], basis: str = "quadratic", structure: str = "offsets",
+               offset_bound: float = 10.0, weight_bound: float = 100.0, delta: float = 1e-3,
                slack_tol: float = 1e-7) -> SynthesisResult:
-    """The LP of the module docstring; on infeasibility the elastic problem's conflicting constraints."""
+    """The LP of the module docstring; on infeasibility the elastic problem's conflicting constraints.
+
+    ``structure`` (``STRUCTURES``): "offsets" (|w| <= 1, |b_i| <= offset_bound, condition 3 as constraints
+    between consecutive tasks' trajectories) or "levels" (|w| <= weight_bound, V in [delta, 1 - delta] at every
+    training state, the decrease measured in V: w . (phi_j - phi_{j+1}) - eps_i / (x_i - x_{i+1}) >= t).
+    """
     import cvxpy as cp
 
     if basis not in FEATURE_BASES:
         raise ValueError(f"unknown feature basis {basis!r}; choose one of {sorted(FEATURE_BASES)}")
+    if structure not in STRUCTURES:
+        raise ValueError(f"unknown structure {structure!r}; choose one of {STRUCTURES}")
     feats = FEATURE_BASES[basis]
     tasks = sorted({s.task_index for s in segments})
     col = {i: k for k, i in enumerate(tasks)}
@@ -126,24 +269,31 @@ def synthesize(segments: Sequence[Segment], relative: Callable[[np.ndarray, int]
     n_w = phis[0].shape[1]
     w, b, t = cp.Variable(n_w), cp.Variable(len(tasks)), cp.Variable()
 
-    def value(k: int, rows) -> cp.Expression:
-        return phis[k][rows] @ w + b[col[segments[k].task_index]]
-
     dec_rows: list[tuple[int, int]] = []  # (trajectory, step j) of every constrained transition j -> j + 1
     for k, seg in enumerate(segments):
         both_out = ~seg.in_goal[:-1] & ~seg.in_goal[1:]
         dec_rows.extend((k, int(j)) for j in np.flatnonzero(both_out))
     diff_phi = np.array([phis[k][j] - phis[k][j + 1] for k, j in dec_rows]).reshape(-1, n_w)
-    dec_eps = np.array([eps(segments[k].task_index) for k, _ in dec_rows])
-    decrease = diff_phi @ w - dec_eps  # per-task offsets cancel within a task
-    pairs = [(k, m) for k, a in enumerate(segments) for m, c in enumerate(segments) if c.task_index == a.task_index + 1]
-    boundary = [value(k, -1) - value(m, 0) for k, m in pairs]
+    dec_task = [segments[k].task_index for k, _ in dec_rows]
     all_phi = np.concatenate(phis)
-    all_col = np.concatenate([np.full(len(p), col[s.task_index]) for p, s in zip(phis, segments, strict=True)])
-    nonneg = all_phi @ w + b[all_col] >= 0
-    norm = [cp.abs(w) <= 1, cp.abs(b) <= offset_bound]
+    pairs: list[tuple[int, int]] = []
+    boundary: list = []
+    if structure == "offsets":
+        def value(k: int, row: int):
+            return phis[k][row] @ w + b[col[segments[k].task_index]]
 
-    cons = [nonneg, t <= 1, *norm]
+        decrease = diff_phi @ w - np.array([eps(i) for i in dec_task])  # per-task offsets cancel within a task
+        pairs = [(k, m) for k, a in enumerate(segments) for m, c in enumerate(segments)
+                 if c.task_index == a.task_index + 1]
+        boundary = [value(k, -1) - value(m, 0) for k, m in pairs]
+        all_col = np.concatenate([np.full(len(p), col[s.task_index]) for p, s in zip(phis, segments, strict=True)])
+        base = [all_phi @ w + b[all_col] >= 0, cp.abs(w) <= 1, cp.abs(b) <= offset_bound]
+    else:
+        decrease = diff_phi @ w - np.array([eps(i) / level_gap(i) for i in dec_task])
+        v = all_phi @ w
+        base = [v >= delta, v <= 1 - delta, cp.abs(w) <= weight_bound, b == 0]
+
+    cons = [*base, t <= 1]
     if len(dec_rows):
         cons.append(decrease >= t)
     cons += [e >= t for e in boundary]
@@ -151,13 +301,14 @@ def synthesize(segments: Sequence[Segment], relative: Callable[[np.ndarray, int]
     prob.solve(solver=cp.CLARABEL)
     margin = float(t.value) if t.value is not None else float("-inf")
     if prob.status in ("optimal", "optimal_inaccurate") and margin > slack_tol:
-        cert = ConvexCertificate(np.asarray(w.value), {i: float(b.value[col[i]]) for i in tasks}, basis, relative, eps)
+        offsets = {i: float(b.value[col[i]]) for i in tasks}
+        cert = ConvexCertificate(np.asarray(w.value), offsets, basis, relative, eps, structure=structure)
         return SynthesisResult(True, margin, cert, status=prob.status)
 
     # elastic: the least total slack that makes every decrease and boundary constraint hold with margin 0
     s_dec = cp.Variable(len(dec_rows), nonneg=True)
     s_bnd = cp.Variable(len(pairs), nonneg=True)
-    cons = [nonneg, *norm]
+    cons = list(base)
     if len(dec_rows):
         cons.append(decrease + s_dec >= 0)
     cons += [e + s_bnd[q] >= 0 for q, e in enumerate(boundary)]
