@@ -53,3 +53,36 @@ def test_bad_region_and_conditions_exit_2(files, capsys):
     assert "agent" in capsys.readouterr().err
     assert main(base + ["--region", "tube:0.1", "--trajectories", str(files / "one.npz"), "--conditions", "3"]) == 2
     assert "conditions 1 and 2" in capsys.readouterr().err
+
+
+def test_convex_train_check_and_verify(tmp_path, parking, follower_set, capsys):
+    """certify train --model convex writes JSON that certify check and certify verify read."""
+    import numpy as np
+
+    from certify.trajectories import Trajectory, TrajectorySet
+
+    runs = tmp_path / "runs.npz"
+    follower_set.select(follower_set.task_index < 6).save(runs)
+    assert main(["train", "--trajectories", str(runs), "--model", "convex", "--param", "paper",
+                 "-o", str(tmp_path / "convex.json")]) == 0
+    assert main(["check", "--trajectories", str(runs), "--certificate", str(tmp_path / "convex.json"),
+                 "-o", str(tmp_path / "chk")]) == 0
+    report = json.loads((tmp_path / "chk" / "report.json").read_text())
+    assert report["summary"]["transitions"] > 0
+    # the quadratic basis is not boundable: verify refuses it with the reason
+    assert main(["verify", "--certificate", str(tmp_path / "convex.json"), "--trajectories", str(runs),
+                 "--region", "tube:0.01", "-o", str(tmp_path / "v")]) == 2
+    assert "affine basis" in capsys.readouterr().err
+    # a looped trajectory: no certificate, the conflicts are written and the exit status is 1
+    tr = follower_set[0]
+    states = np.concatenate([tr.states[:10], tr.states[8:10], tr.states[10:]])
+    actions = np.concatenate([tr.actions[:10], tr.actions[8:10], tr.actions[10:]])
+    looped = TrajectorySet.from_trajectories([Trajectory(states, actions, 0, True,
+                                                         parking.family().task(0).goal.contains(states))],
+                                             meta=follower_set.meta)
+    looped.save(tmp_path / "looped.npz")
+    assert main(["train", "--trajectories", str(tmp_path / "looped.npz"), "--model", "convex",
+                 "-o", str(tmp_path / "no.json")]) == 1
+    conflicts = json.loads((tmp_path / "no.json.conflicts.json").read_text())
+    assert not conflicts["feasible"] and all(8 <= c["step"] <= 11 for c in conflicts["conflicts"])
+    assert not (tmp_path / "no.json").exists()

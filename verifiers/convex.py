@@ -89,6 +89,8 @@ class ConvexCertificate:
     training: dict = field(default_factory=dict)
     structure: str = "offsets"
     """"offsets" or "levels" (``STRUCTURES``)."""
+    family_params: dict = field(default_factory=dict)
+    """The environment parameters the family was built with (rebuilds it on load)."""
 
     @property
     def kind(self) -> str:
@@ -146,7 +148,7 @@ class ConvexCertificate:
     def to_dict(self) -> dict:
         return {"kind": self.kind, "basis": self.basis, "structure": self.structure, "weights": self.weights.tolist(),
                 "offsets": {str(k): v for k, v in self.offsets.items()}, "state_dim": self.state_dim,
-                "env": self.env, "training": self.training}
+                "env": self.env, "family_params": self.family_params, "training": self.training}
 
     def save(self, path: str | Path) -> Path:
         """JSON with the weights, offsets and basis (the family and the margin rule are rebuilt on load)."""
@@ -164,17 +166,44 @@ def margin_eps(family: Any, margins: Any = None) -> Callable[[int], float]:
     return lambda i: float(rule.eps(int(i), family.horizon(int(i))))
 
 
-def load_convex_certificate(path: str | Path, family: Any, margins: Any = None) -> ConvexCertificate:
-    """Read ``save``'s JSON for the given family (its relative coordinates and horizons)."""
+def load_convex_certificate(path: str | Path, family: Any = None, margins: Any = None) -> ConvexCertificate:
+    """Read ``save``'s JSON; the family is rebuilt from the file's env and parameters unless given."""
     d = json.loads(Path(path).read_text())
+    if family is None:
+        if not d.get("env"):
+            raise ValueError(f"{path}: the convex certificate names no environment; pass its task family")
+        from certify.envs import make_model
+
+        family = make_model(d["env"], **(d.get("family_params") or {})).family()
     return ConvexCertificate(np.asarray(d["weights"], dtype=np.float64), {int(k): float(v) for k, v in
                              d["offsets"].items()}, d["basis"], family.to_relative, margin_eps(family, margins),
                              family, d.get("state_dim"), d.get("env"), d.get("training") or {},
-                             d.get("structure", "offsets"))
+                             d.get("structure", "offsets"), d.get("family_params") or {})
+
+
+def is_convex_file(path: str | Path) -> bool:
+    """Whether ``path`` holds a convex certificate (JSON with a "convex-..." kind)."""
+    try:
+        with open(path, "rb") as f:
+            if f.read(1) != b"{":
+                return False
+        return str(json.loads(Path(path).read_text()).get("kind", "")).startswith("convex-")
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def load_any_certificate(path: str | Path) -> Any:
+    """A convex certificate (JSON) or a neural one (``certify.certificates.load_certificate``)."""
+    if is_convex_file(path):
+        return load_convex_certificate(path)
+    from certify.certificates import load_certificate
+
+    return load_certificate(path)
 
 
 def synthesize_for_family(ts: Any, family: Any, basis: str = "quadratic", margins: Any = None,
-                          env: str | None = None, structure: str = "offsets") -> SynthesisResult:
+                          env: str | None = None, structure: str = "offsets",
+                          family_params: dict | None = None) -> SynthesisResult:
     """``synthesize`` over a trajectory set of a task family: its goal sets, relative coordinates and margins."""
     if family.relative is None:
         raise ValueError("convex synthesis works in task-relative coordinates; this family has none")
@@ -185,7 +214,7 @@ def synthesize_for_family(ts: Any, family: Any, basis: str = "quadratic", margin
         c = res.certificate
         res.certificate = ConvexCertificate(c.weights, c.offsets, basis, family.to_relative, eps, family,
                                             int(ts.state_dim), env, {"margin": res.margin, "status": res.status},
-                                            structure)
+                                            structure, dict(family_params or {}))
     return res
 
 

@@ -114,7 +114,9 @@ def check_command(
         if certificate is None:
             fail("--trajectories needs --certificate")
         ts = TrajectorySet.load(trajectories)
-        cert = load_certificate(certificate)
+        from verifiers.convex import is_convex_file, load_convex_certificate  # convex certificates are JSON
+
+        cert = load_convex_certificate(certificate) if is_convex_file(certificate) else load_certificate(certificate)
         unsafe = None
         if absorbing:
             from certify.envs import make_model

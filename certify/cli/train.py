@@ -24,7 +24,7 @@ def family_of(ts, env: str | None = None):
 
 def train_command(
     trajectories: Path = typer.Option(..., "--trajectories", help="trajectory set (.npz) that solves its tasks"),
-    model: str = typer.Option("mlp", "--model", help="certificate network: mlp or lstm"),
+    model: str = typer.Option("mlp", "--model", help="certificate network: mlp or lstm; or convex (LP synthesis)"),
     param: str = typer.Option("structured", "--param", help="parameterization: structured (default) or paper"),
     seed: int = typer.Option(0, "--seed", help="seeds the network initialization"),
     output: Path = typer.Option(..., "-o", "--output", help="write the certificate (.pt) here"),
@@ -43,6 +43,10 @@ def train_command(
     from certify.tasks import parse_task_range
     from certify.trajectories import TrajectorySet
 
+    if model == "convex":  # convex synthesis (verifiers.convex): its own small branch
+        from certify.cli.convex_train import train_convex
+
+        return train_convex(trajectories, param, output, tasks, env)
     if model not in NETWORKS:
         fail(f"--model: unknown network {model!r}; choose one of: {', '.join(sorted(NETWORKS))}")
     if param not in PARAMETERIZATIONS:

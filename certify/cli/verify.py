@@ -7,7 +7,8 @@ with a re-checked witness, or left unknown / timed out; ``verify.json`` holds
 every verdict and ``regions.png`` draws them in the (x, y) projection. The
 action is the agent's (an SB3 zip, rebuilt as a torch network) or, without an
 agent, each trajectory's recorded action. LSTM certificates are refused: their
-value depends on the history, so region verification covers MLP certificates.
+value depends on the history, so region verification covers MLP certificates
+(and convex certificates of the affine basis, ``certify train --model convex``).
 """
 
 from __future__ import annotations
@@ -54,10 +55,20 @@ def verify_command(
         conds = ()
     if not conds or not set(conds) <= {1, 2}:
         fail(f"--conditions: region verification checks conditions 1 and 2, got {conditions!r}")
-    cert = load_certificate(certificate)
-    if cert.model != "mlp":
-        fail(f"region verification covers MLP certificates; this is a {cert.kind} certificate, whose value "
-             "depends on the states before it in its sequence (use certify check for it)")
+    from verifiers.convex import is_convex_file, load_convex_certificate
+
+    if is_convex_file(certificate):
+        cert = load_convex_certificate(certificate)
+        try:
+            layered = cert.layered()
+        except ValueError as e:
+            fail(str(e))
+    else:
+        cert = load_certificate(certificate)
+        if cert.model != "mlp":
+            fail(f"region verification covers MLP certificates; this is a {cert.kind} certificate, whose value "
+                 "depends on the states before it in its sequence (use certify check for it)")
+        layered = from_certificate(cert)
     env_name = env or cert.env
     if not env_name:
         fail("the certificate names no environment; give --env")
@@ -92,7 +103,7 @@ def verify_command(
     settings = RunSettings(conditions=conds, bounds=bounds,
                            search=SearchSettings(timeout_s=timeout, max_boxes=max_boxes, seed=seed))
     console.print(f"verifying {len(regs)} regions x {len(conds)} condition(s) ({region}, tasks {task_list})")
-    records = run_regions(from_certificate(cert), model, regs, agent=policy, settings=settings)
+    records = run_regions(layered, model, regs, agent=policy, settings=settings)
     out = Path(output)
     meta = {"certificate": str(certificate), "certificate_sha256": certificate_sha256(certificate),
             "certificate_kind": cert.kind, "env": env_name, "region": region, "tasks": task_list,
