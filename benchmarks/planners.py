@@ -37,7 +37,8 @@ def main() -> None:
     tasks = parse_task_range("0,5,10,19" if args.quick else args.tasks)
     episodes = 1 if args.quick else args.episodes
     model = certify.make_model("parking")
-    print(f"Car-Parking, tasks {tasks[0]}..{tasks[-1]} ({len(tasks)}), {episodes} start(s) each, seed {args.seed}")
+    listed = ",".join(map(str, tasks)) if len(tasks) <= 6 else f"{tasks[0]}..{tasks[-1]} ({len(tasks)})"
+    print(f"Car-Parking, tasks {listed}, {episodes} start(s) each, seed {args.seed}")
     header = f"{'planner':<12} {'solved':>8} {'rate':>6} {'t median':>9} {'t max':>8} {'steps med':>9} {'steps max':>9}"
     rows = []
     for name in args.planners.split(","):
