@@ -51,8 +51,17 @@ def test_bad_region_and_conditions_exit_2(files, capsys):
     base = ["verify", "--certificate", str(files / "cert.pt"), "-o", str(files / "bad")]
     assert main(base + ["--region", "start"]) == 2  # start sets need an agent
     assert "agent" in capsys.readouterr().err
-    assert main(base + ["--region", "tube:0.1", "--trajectories", str(files / "one.npz"), "--conditions", "3"]) == 2
-    assert "conditions 1 and 2" in capsys.readouterr().err
+    assert main(base + ["--region", "tube:0.1", "--trajectories", str(files / "one.npz"), "--conditions", "4"]) == 2
+    assert "conditions 1, 2 and 3" in capsys.readouterr().err
+
+
+def test_condition_3_holds_by_construction_for_the_structured_certificate(files):
+    out = files / "c3"
+    assert main(["verify", "--certificate", str(files / "cert.pt"), "--region", "start", "--conditions", "3",
+                 "--tasks", "0-2,7", "-o", str(out)]) == 0
+    doc = json.loads((out / "verify.json").read_text())
+    assert [r["condition"] for r in doc["regions"]] == [3, 3, 3, 3]
+    assert all(r["status"] == "verified" and len(r["low"]) == 8 for r in doc["regions"])
 
 
 def test_convex_train_check_and_verify(tmp_path, parking, follower_set, capsys):

@@ -96,3 +96,22 @@ def test_region_specs_are_validated(parking):
     with pytest.raises(ValueError, match="LOW/HIGH"):
         parse_box("1,2")
     assert parse_box("0,1/2,3")[1].tolist() == [2.0, 3.0]
+
+
+def test_condition_3_on_task_boundaries_is_falsified_for_a_task_blind_certificate(parking):
+    """C(s, i) = 1 - 0.01 x for every task: it decreases along each trajectory, so the goal's value (about 1)
+    lies below the next start's (about 1.2) and condition 3 fails; a re-checked pair (s, t) is reported."""
+    from verifiers.bounds import ElementwiseAffine
+    from verifiers.box_conditions import LayeredCertificate
+    from verifiers.region_runs import run_boundary
+
+    def layers(i):
+        w = torch.nn.Linear(4, 1).double().requires_grad_(False)
+        with torch.no_grad():
+            w.weight.copy_(torch.tensor([[-0.01, 0.0, 0.0, 0.0]]))
+            w.bias.zero_()
+        return [w, ElementwiseAffine([1.0], [1.0])]
+
+    rec = run_boundary(LayeredCertificate(layers, lambda i: 0.0), parking, [3])[0]
+    assert rec.status == "falsified" and rec.margin <= 0 and len(rec.witness) == 4 and len(rec.witness_next) == 4
+    assert rec.cert_value - rec.next_cert_value == pytest.approx(rec.margin)

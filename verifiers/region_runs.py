@@ -10,7 +10,8 @@ Region kinds (``REGION_KINDS``; the CLI's ``--region``):
   for every task asked for.
 
 ``run_regions`` checks condition 2 (and, on request, condition 1) on each region
-with ``verifiers.regions.verify_box`` and returns ``RegionRecord``s;
+with ``verifiers.regions.verify_box`` and returns ``RegionRecord``s; ``run_boundary``
+checks condition 3 on pairs (s, t) of G_i and task i+1's start set (``boundary_regions``);
 ``write_verify_json`` writes them; ``plot_regions`` draws them in a 2-D projection
 coloured by status, with witnesses marked.
 """
@@ -26,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from verifiers.box_conditions import ActionSource, FixedAction, LayeredCertificate, decrease, nonnegativity
+from verifiers.box_conditions import ActionSource, FixedAction, LayeredCertificate, boundary, decrease, nonnegativity
 from verifiers.regions import RegionResult, SearchSettings, Status, verify_box
 
 
@@ -183,8 +184,8 @@ def run_regions(cert: LayeredCertificate, model: Any, regions: Sequence[Region],
                 prop = decrease(cert, reg.task, model, source, goal, settings.bounds,
                                 settings.coupling)
             else:
-                raise ValueError(f"region verification checks conditions 1 and 2 (condition 3 through "
-                                 f"verifiers.box_conditions.boundary), got {cond}")
+                raise ValueError(f"run_regions checks conditions 1 and 2 on state regions (condition 3 pairs "
+                                 f"regions of two tasks: run_boundary), got {cond}")
             if prop is not None:
                 res = verify_box(prop, reg.low, reg.high, settings.search)
             rec = RegionRecord(reg.task, reg.label, reg.low.tolist(), reg.high.tolist(),
@@ -212,6 +213,50 @@ def _fill_witness(rec: RegionRecord, res: RegionResult, cert: LayeredCertificate
         rec.eps = cert.eps(rec.task)
     else:
         rec.eps = 0.0
+
+
+def boundary_regions(family: Any, tasks: Sequence[int]) -> list[Region]:
+    """Condition 3's regions: pairs (s, t), s in G_i (where a solving trajectory of task i ends) and t in
+    task i+1's start set, as one box of twice the state dimension per task i."""
+    out = []
+    for i in tasks:
+        goal, init = family.task(int(i)).goal, family.task(int(i) + 1).init
+        g_lo = np.subtract(goal.center, goal.half_width)
+        g_hi = np.add(goal.center, goal.half_width)
+        if not (np.isfinite(g_lo).all() and np.isfinite(g_hi).all()):
+            raise ValueError(f"task {i}'s goal set is unbounded: condition 3 needs a bounded box of end states")
+        out.append(Region(int(i), np.concatenate([g_lo, init.low]), np.concatenate([g_hi, init.high]), None,
+                          f"goal of task {i} x start set of task {int(i) + 1}"))
+    return out
+
+
+def run_boundary(cert: LayeredCertificate, model: Any, tasks: Sequence[int], settings: RunSettings = RunSettings(),
+                 progress: Callable[[RegionRecord], None] | None = None) -> list[RegionRecord]:
+    """Condition 3 on ``boundary_regions``: C(s, i) > C(t, i + 1) for every s in G_i and t in the next start set."""
+    family = model.family()
+    d = model.state_dim
+    records = []
+    for reg in boundary_regions(family, tasks):
+        t0 = time.perf_counter()
+        goal = family.task(reg.task).goal
+        angles = settings.angle_dims if settings.angle_dims is not None else tuple(getattr(goal, "angular", ()))
+        halves = [Region(reg.task, reg.low[k * d:(k + 1) * d], reg.high[k * d:(k + 1) * d], None, "") for k in (0, 1)]
+        if not all(_wrap_safe(h, angles, settings.angle_margin) for h in halves):
+            res = RegionResult(Status.UNKNOWN, float("nan"), 0, time.perf_counter() - t0)
+        else:
+            res = verify_box(boundary(cert, reg.task, d, settings.bounds), reg.low, reg.high, settings.search)
+        rec = RegionRecord(reg.task, reg.label, reg.low.tolist(), reg.high.tolist(), "none", 3, res.status.value,
+                           res.lower_bound, res.boxes, res.time_s, res.open_boxes)
+        if res.witness is not None:
+            w = np.asarray(res.witness, dtype=np.float64)
+            rec.witness, rec.witness_next = w[:d].tolist(), w[d:].tolist()
+            rec.cert_value = float(cert.values(w[None, :d], reg.task)[0])
+            rec.next_cert_value = float(cert.values(w[None, d:], reg.task + 1)[0])
+            rec.margin, rec.eps = res.witness_value, 0.0
+        records.append(rec)
+        if progress is not None:
+            progress(rec)
+    return records
 
 
 def summarize(records: Sequence[RegionRecord]) -> dict:

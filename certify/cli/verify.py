@@ -30,7 +30,8 @@ def verify_command(
     trajectories: Path | None = typer.Option(None, "--trajectories", help="trajectory set (.npz) for tube regions"),
     tasks: str | None = typer.Option(None, "--tasks", help="task indices, e.g. 5-9 (default: the trajectories' "
                                      "tasks, or the family's test tasks)"),
-    conditions: str = typer.Option("2", "--conditions", help="conditions to check: 2, or 1,2"),
+    conditions: str = typer.Option("2", "--conditions", help="conditions to check: 2, 1,2 or 1,2,3 (3: G_i "
+                                   "against task i+1's start set, whatever --region says)"),
     timeout: float = typer.Option(10.0, "--timeout", min=0.0, help="seconds per region and condition"),
     max_boxes: int = typer.Option(200_000, "--max-boxes", min=1, help="boxes per region before 'unknown'"),
     bounds: str = typer.Option("crown", "--bounds", help="bound method: crown, crown-ibp or ibp"),
@@ -44,7 +45,14 @@ def verify_command(
     from certify.trajectories import TrajectorySet
     from verifiers.bounds import BOUND_METHODS
     from verifiers.box_conditions import NetworkPolicy, from_certificate
-    from verifiers.region_runs import RunSettings, plot_regions, regions_from_spec, run_regions, write_verify_json
+    from verifiers.region_runs import (
+        RunSettings,
+        plot_regions,
+        regions_from_spec,
+        run_boundary,
+        run_regions,
+        write_verify_json,
+    )
     from verifiers.regions import SearchSettings
 
     if bounds not in BOUND_METHODS:
@@ -53,8 +61,8 @@ def verify_command(
         conds = tuple(sorted({int(c) for c in conditions.split(",") if c.strip()}))
     except ValueError:
         conds = ()
-    if not conds or not set(conds) <= {1, 2}:
-        fail(f"--conditions: region verification checks conditions 1 and 2, got {conditions!r}")
+    if not conds or not set(conds) <= {1, 2, 3}:
+        fail(f"--conditions: region verification checks conditions 1, 2 and 3, got {conditions!r}")
     from verifiers.convex import is_convex_file, load_convex_certificate
 
     if is_convex_file(certificate):
@@ -97,13 +105,18 @@ def verify_command(
         except (TypeError, ValueError) as e:
             fail(f"agent {agent!r}: {e}")
         agent_info = loaded.describe()
-    regs = regions_from_spec(region, task_list, family, trajectories=ts, has_agent=policy is not None)
-    if not regs:
+    state_conds = tuple(c for c in conds if c != 3)
+    regs = regions_from_spec(region, task_list, family, trajectories=ts, has_agent=policy is not None) \
+        if state_conds else []
+    if state_conds and not regs:
         fail(f"no regions: {region!r} over tasks {task_list} gave none")
-    settings = RunSettings(conditions=conds, bounds=bounds,
+    settings = RunSettings(conditions=state_conds, bounds=bounds,
                            search=SearchSettings(timeout_s=timeout, max_boxes=max_boxes, seed=seed))
-    console.print(f"verifying {len(regs)} regions x {len(conds)} condition(s) ({region}, tasks {task_list})")
-    records = run_regions(layered, model, regs, agent=policy, settings=settings)
+    console.print(f"verifying {len(regs)} regions x {len(state_conds)} condition(s) ({region}, tasks {task_list})"
+                  + (f" and condition 3 on {len(task_list)} task boundaries" if 3 in conds else ""))
+    records = run_regions(layered, model, regs, agent=policy, settings=settings) if state_conds else []
+    if 3 in conds:
+        records += run_boundary(layered, model, task_list, settings)
     out = Path(output)
     meta = {"certificate": str(certificate), "certificate_sha256": certificate_sha256(certificate),
             "certificate_kind": cert.kind, "env": env_name, "region": region, "tasks": task_list,
