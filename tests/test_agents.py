@@ -429,3 +429,19 @@ def test_rollout_cli_agent_options(zips, tmp_path, capsys):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip()
         assert needle in err and len(err.splitlines()) == 1, (argv, err)
+
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "agents"
+
+
+@pytest.mark.parametrize("name, observes_time", [("ppo_clip_x", False), ("ppo_time", True)])
+def test_shipped_demo_agents_load_safely_and_solve_the_training_tasks(parking, name, observes_time):
+    path = EXAMPLES / f"{name}.zip"
+    if not path.is_file():
+        pytest.skip(f"{path} not shipped")
+    agent = load_agent(str(path), parking)
+    info = agent.describe()
+    assert info["algorithm"] == "PPO" and info["training"]["timesteps"] == 600_000
+    assert agent.policy.observes_time is observes_time
+    ts = agent.rollout(parking, parking.family().train_indices, episodes=2, seed=1)
+    assert ts.solved.all()

@@ -49,9 +49,10 @@ class PPOConfig:
     The rollout sizes follow RESEARCH.md section 3 (8 envs, n_steps 256, batch 256).
     The network is ReLU 256x256: with SB3's default 64x64 tanh net, 1 M steps left
     every training task unsolved here (the car stops beside the goal with its heading
-    0.23 rad off, outside the 0.15 tolerance; 0 % success), while ReLU 256x256 reached
-    ~100 % training success within 0.3 M steps (measured with seed 0, see
-    examples/agents/README.md).
+    0.23 rad off, outside the 0.15 tolerance; 0 % success; ent_coef 0.01 did not help
+    within 0.25 M steps), while ReLU 256x256 (RESEARCH.md's best) reached ~100 %
+    training success within 0.3 M steps (seed 0). The choice was made on training
+    tasks only; see examples/agents/README.md for what the test tasks then measured.
     """
 
     n_envs: int = 8
@@ -141,7 +142,7 @@ def train(model: EnvModel, variant: str, seed: int, timesteps: int, output: str 
     # 1. batched environment on the training tasks, seeded
     env = TaskFamilyVecEnv(model, family.train_indices, n_envs=cfg.n_envs, seed=seed, transform=transform)
 
-    # 2. PPO with SB3's MLP policy (tanh, separate policy and value networks)
+    # 2. PPO with SB3's MLP policy (separate policy and value networks, ReLU 256x256)
     policy_kwargs = {"net_arch": list(cfg.net_arch), "activation_fn": getattr(torch.nn, ACTIVATIONS[cfg.activation])}
     agent = PPO(
         "MlpPolicy", env, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
@@ -152,7 +153,11 @@ def train(model: EnvModel, variant: str, seed: int, timesteps: int, output: str 
     # 3. learn
     agent.learn(total_timesteps=int(timesteps), callback=progress_callback(timesteps) if progress else None)
 
-    # 4. save the zip, then add the certify member that records the observation transform
+    # 4. save the zip (without Adam's moment estimates: they do not affect predictions and are two
+    #    thirds of the file; the zip still loads with plain PPO.load), then add the certify member
+    #    that records the observation transform
+    agent.policy.optimizer = agent.policy.optimizer_class(agent.policy.parameters(), lr=cfg.learning_rate,
+                                                          **agent.policy.optimizer_kwargs)
     run = TrainingRun(variant=variant, algo=algo, seed=int(seed), timesteps=int(timesteps), env=model.name,
                       tasks=family.train_indices, observation=transform.to_json(), ppo=asdict(cfg))
     with atomic_path(output) as tmp:
