@@ -100,6 +100,8 @@ def goal_box(task: ReachTask) -> GoalBox:
 # model name -> "module:factory" (imported lazily) or a factory
 _ADAPTERS: dict[str, str | Callable[[EnvModel], PlanningAdapter]] = {
     "parking": "planners.parking_adapter:ParkingAdapter",
+    "reacher": "planners.arm:ReacherAdapter",
+    "fetch": "planners.arm:FetchAdapter",
 }
 
 

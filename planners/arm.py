@@ -301,7 +301,7 @@ def _inner_planner(name: str, model: EnvModel, settings: dict) -> Planner:
     if key in _ARM_PLANNERS:
         module, _, cls = _ARM_PLANNERS[key].partition(":")
         return getattr(importlib.import_module(module), cls)(model, **settings)
-    return get_planner(key, model, **settings)
+    return get_planner(key, model, simulate=False, **settings)
 
 
 def _max_deviation(planned: np.ndarray, executed: np.ndarray) -> float:

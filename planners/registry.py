@@ -25,6 +25,7 @@ _PLANNERS: dict[str, str] = {
     "casadi": "planners.trajopt:CasadiPlanner",
     "ompl": "planners.kinodynamic:OmplPlanner",
     "ompl+casadi": "planners.chain:ChainedPlanner",
+    "ompl-joint": "planners.joint_space:JointSpacePlanner",
 }
 
 
@@ -33,11 +34,23 @@ def planner_names() -> list[str]:
     return sorted(_PLANNERS)
 
 
-def get_planner(name: str, model: EnvModel, **settings) -> Planner:
-    """The planner registered as ``name`` for ``model``; unknown settings raise TypeError."""
+def get_planner(name: str, model: EnvModel, simulate: bool | None = None, **settings) -> Planner:
+    """The planner registered as ``name`` for ``model``; unknown settings raise TypeError.
+
+    For a model whose ``step`` only approximates its simulator (``model.needs_simulator``,
+    e.g. Fetch), the planner is wrapped in ``planners.arm.SimulatorPlanner``: it plans on
+    the kinematic model and keeps only what the MuJoCo replay solves, so the oracle
+    trajectory is the simulator's. ``simulate=False`` gives the bare planner.
+    """
     key = str(name).lower()
     if key not in _PLANNERS:
         raise UnknownNameError(f"unknown planner {name!r}; choose one of: {', '.join(planner_names())}")
+    if simulate is None:
+        simulate = bool(getattr(model, "needs_simulator", False))
+    if simulate:
+        from planners.arm import SimulatorPlanner
+
+        return SimulatorPlanner(model, inner=key, **settings)
     module, _, cls = _PLANNERS[key].partition(":")
     return getattr(importlib.import_module(module), cls)(model, **settings)
 

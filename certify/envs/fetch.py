@@ -48,6 +48,8 @@ certify`` works without it (install the ``robotics`` extra for Fetch).
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
@@ -74,7 +76,10 @@ def make_stock_env(**kwargs: Any) -> gym.Env:
 
     import_mujoco()
     try:
-        import gymnasium_robotics
+        # gymnasium-robotics 1.4.2 prints a notice about its Adroit envs to stderr on import; it does not
+        # concern Fetch and would break certify's one-line error contract, so it is swallowed here.
+        with contextlib.redirect_stderr(io.StringIO()):
+            import gymnasium_robotics
     except ImportError as e:  # pragma: no cover - depends on the install
         raise ImportError("certify/FetchReach-v0 needs gymnasium-robotics: pip install 'certify[robotics]'") from e
     gym.register_envs(gymnasium_robotics)
