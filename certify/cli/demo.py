@@ -10,7 +10,9 @@ Figure 2, certificate traces and a Markdown summary under ``-o``.
 
 from __future__ import annotations
 
+import json
 import time
+import zipfile
 from pathlib import Path
 
 import typer
@@ -19,9 +21,22 @@ from certify.cli.common import console, fail
 
 
 def shipped_agents(env: str) -> list[Path]:
-    """The demo agents shipped in ``examples/agents/`` for ``env`` (files named ``{env}-*.zip``)."""
+    """The demo agents shipped in ``examples/agents/`` that were trained on ``env``.
+
+    A zip's environment is read from its ``certify.json`` member (plain JSON, written
+    by ``certify train-agent``); zips without one are not demo agents.
+    """
     folder = Path(__file__).resolve().parents[2] / "examples" / "agents"
-    return sorted(folder.glob(f"{env}-*.zip")) if folder.is_dir() else []
+    found = []
+    for path in sorted(folder.glob("*.zip")) if folder.is_dir() else []:
+        try:
+            with zipfile.ZipFile(path) as z:
+                doc = json.loads(z.read("certify.json"))
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+            continue
+        if (doc.get("training") or {}).get("env") == env:
+            found.append(path)
+    return found
 
 
 def demo_command(
