@@ -16,6 +16,7 @@ from verifiers.bounds import (
     SIGMOID,
     TANH,
     ElementwiseAffine,
+    QuadraticFeatures,
     compile_network,
     crown_bounds,
     evaluate,
@@ -98,6 +99,24 @@ def test_activation_relaxations_enclose_the_function(act, box):
     f = act.fn(z)
     assert torch.all(rel.slope_lo * z + rel.off_lo <= f)
     assert torch.all(f <= rel.slope_hi * z + rel.off_hi)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), dim=st.integers(1, 4), width=st.integers(1, 4),
+       act=st.sampled_from([None, nn.Tanh]), max_radius=st.sampled_from([1e-9, 0.1, 1.0, 3.0]))
+def test_quadratic_features_are_bounded_soundly(seed, dim, width, act, max_radius):
+    torch.manual_seed(seed)
+    quad = QuadraticFeatures(width)
+    layers = [nn.Linear(dim, width).double(), quad, nn.Linear(1 + width + len(quad.pairs), 2).double()]
+    if act is not None:
+        layers += [act(), nn.Linear(2, 1).double()]
+    net = nn.Sequential(*layers)
+    low, high, g = sample_boxes(seed, 16, dim, max_radius)
+    with torch.no_grad():
+        y = net(points_in(low, high, 64, g))
+    for name, method in BOUND_METHODS.items():
+        lo, hi = method(net, low, high)
+        assert torch.all(y >= lo[:, None]) and torch.all(y <= hi[:, None]), name
 
 
 def test_crown_is_tighter_than_ibp_on_average():

@@ -78,10 +78,13 @@ def test_convex_train_check_and_verify(tmp_path, parking, follower_set, capsys):
                  "-o", str(tmp_path / "chk")]) == 0
     report = json.loads((tmp_path / "chk" / "report.json").read_text())
     assert report["summary"]["transitions"] > 0
-    # the quadratic basis is not boundable: verify refuses it with the reason
-    assert main(["verify", "--certificate", str(tmp_path / "convex.json"), "--trajectories", str(runs),
-                 "--region", "tube:0.01", "-o", str(tmp_path / "v")]) == 2
-    assert "affine basis" in capsys.readouterr().err
+    # region verification of the quadratic convex certificate (McCormick planes for its products)
+    one = tmp_path / "one.npz"
+    follower_set.select([0]).save(one)
+    assert main(["verify", "--certificate", str(tmp_path / "convex.json"), "--trajectories", str(one),
+                 "--region", "tube:0.01", "--timeout", "5", "-o", str(tmp_path / "v")]) == 0
+    doc = json.loads((tmp_path / "v" / "verify.json").read_text())
+    assert doc["meta"]["certificate_kind"] == "convex-offsets-quadratic" and doc["summary"]["regions"] > 10
     # a looped trajectory: no certificate, the conflicts are written and the exit status is 1
     tr = follower_set[0]
     states = np.concatenate([tr.states[:10], tr.states[8:10], tr.states[10:]])

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 
 from certify.certificates.margins import MarginRule
 from verifiers.convex import Segment, synthesize
@@ -52,7 +53,9 @@ def test_a_planted_loop_is_reported_as_the_conflict(structure):
     assert all(c.kind == "decrease" and c.trajectory == 3 and c.step in (1, 2, 3) for c in res.conflicts)
 
 
-def test_parking_convex_certificate_plugs_into_the_checker_and_region_verification(parking, follower_set, tmp_path):
+@pytest.mark.parametrize("basis,structure", [("affine", "offsets"), ("quadratic", "levels")])
+def test_parking_convex_certificate_plugs_into_the_checker_and_region_verification(parking, follower_set, tmp_path,
+                                                                                  basis, structure):
     from verifiers.box_conditions import FixedAction, decrease
     from verifiers.convex import load_convex_certificate, synthesize_for_family
     from verifiers.empirical import check
@@ -60,13 +63,15 @@ def test_parking_convex_certificate_plugs_into_the_checker_and_region_verificati
 
     family = parking.family()
     train = follower_set.select(follower_set.task_index < 5)
-    res = synthesize_for_family(train, family, basis="affine", env="parking")
+    res = synthesize_for_family(train, family, basis=basis, structure=structure, env="parking")
     assert res.feasible, res.to_dict()
     cert = load_convex_certificate(res.certificate.save(tmp_path / "convex.json"), family)
     assert np.allclose(cert.values(train), res.certificate.values(train))
     result = check(cert, train, family)
     assert result.count(2) == 0 and result.count(1) == 0
     lc = cert.layered()
+    with torch.no_grad():
+        assert np.allclose(lc.torch_values(torch.as_tensor(train.states), 0).numpy(), cert.values_at(train.states, 0))
     tr = train[0]
     s, a = tr.states[3], tr.actions[3]
     prop = decrease(lc, tr.task_index, parking, FixedAction(tuple(a)), family.task(tr.task_index).goal)

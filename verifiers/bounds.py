@@ -2,7 +2,9 @@
 
 A network here is a stack of ``nn.Linear`` layers and elementwise activations
 (``nn.ReLU``, ``nn.Tanh``, ``nn.Sigmoid``, ``nn.Softplus``), plus the fixed
-``ElementwiseAffine`` of this module (input normalization, output scaling), given
+``ElementwiseAffine`` of this module (input normalization, output scaling) and
+``QuadraticFeatures`` (the quadratic basis of convex certificates: 1, z, z_k z_l;
+McCormick planes for products, tangent and chord for squares), given
 as an ``nn.Sequential`` (nested ones are flattened) or a list of layers. Inputs
 are batches of boxes ``low <= x <= high`` of shape (B, d); every bound is
 computed in float64 and is sound for the network evaluated in float64: each
@@ -87,7 +89,34 @@ class ActivationOp:
     activation: Activation
 
 
-Op = AffineOp | ActivationOp
+@dataclass(frozen=True)
+class QuadraticOp:
+    """z -> (1, z_1..z_n, z_k z_l for the listed pairs): a fixed quadratic feature map."""
+
+    pairs: tuple[tuple[int, int], ...]
+    n_in: int
+
+    @property
+    def n_out(self) -> int:
+        return 1 + self.n_in + len(self.pairs)
+
+
+Op = AffineOp | ActivationOp | QuadraticOp
+
+
+class QuadraticFeatures(nn.Module):
+    """(1, z, z_k z_l for k <= l): the quadratic basis of convex certificates, as a boundable layer."""
+
+    def __init__(self, n_in: int):
+        super().__init__()
+        from itertools import combinations_with_replacement
+
+        self.n_in = int(n_in)
+        self.pairs = tuple(combinations_with_replacement(range(self.n_in), 2))
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        prods = [z[..., k] * z[..., m] for k, m in self.pairs]
+        return torch.cat([torch.ones_like(z[..., :1]), z, torch.stack(prods, -1)], -1)
 
 
 def _tanh_critical(k: torch.Tensor) -> torch.Tensor:
@@ -149,6 +178,7 @@ LAYER_CONVERTERS: dict[type, Callable[[nn.Module], list[Op]]] = {
     nn.Sigmoid: lambda m: [ActivationOp(SIGMOID)],
     nn.Softplus: lambda m: [ActivationOp(_softplus_activation(float(m.beta), float(m.threshold)))],
     nn.Identity: lambda m: [],
+    QuadraticFeatures: lambda m: [QuadraticOp(m.pairs, m.n_in)],
 }
 """How each supported layer type becomes internal ops; add a type here to support it."""
 
@@ -196,12 +226,19 @@ def evaluate(ops: Sequence[Op], x: torch.Tensor) -> torch.Tensor:
     """The compiled network at points x (..., d), float64."""
     x = x.to(torch.float64)
     for op in ops:
-        x = x @ op.weight.T + op.bias if isinstance(op, AffineOp) else op.activation.fn(x)
+        if isinstance(op, AffineOp):
+            x = x @ op.weight.T + op.bias
+        elif isinstance(op, QuadraticOp):
+            prods = [x[..., k] * x[..., m] for k, m in op.pairs]
+            x = torch.cat([torch.ones_like(x[..., :1]), x, torch.stack(prods, -1)], -1)
+        else:
+            x = op.activation.fn(x)
     return x
 
 
 def _as_ops(network: nn.Module | Iterable[nn.Module] | Sequence[Op]) -> list[Op]:
-    if isinstance(network, (list, tuple)) and all(isinstance(o, (AffineOp, ActivationOp)) for o in network):
+    if isinstance(network, (list, tuple)) and all(isinstance(o, (AffineOp, ActivationOp, QuadraticOp))
+                                                  for o in network):
         return list(network)
     return compile_network(network)
 
@@ -237,14 +274,37 @@ def _ibp_activation(act: Activation, lo: torch.Tensor, hi: torch.Tensor) -> tupl
     return _widen(flo - act.slack, fhi + act.slack, torch.maximum(flo.abs(), fhi.abs()))
 
 
+def _ibp_quadratic(op: QuadraticOp, lo: torch.Tensor, hi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    p_lo, p_hi = [], []
+    for k, m in op.pairs:
+        if k == m:
+            a, b = lo[:, k], hi[:, k]
+            sq = torch.maximum(a * a, b * b)
+            p_lo.append(torch.where((a <= 0) & (b >= 0), torch.zeros_like(a), torch.minimum(a * a, b * b)))
+            p_hi.append(sq)
+        else:
+            c = torch.stack([lo[:, k] * lo[:, m], lo[:, k] * hi[:, m], hi[:, k] * lo[:, m], hi[:, k] * hi[:, m]])
+            p_lo.append(c.min(0).values)
+            p_hi.append(c.max(0).values)
+    one = torch.ones_like(lo[:, :1])
+    out_lo = torch.cat([one, lo, torch.stack(p_lo, -1)], -1)
+    out_hi = torch.cat([one, hi, torch.stack(p_hi, -1)], -1)
+    return _widen(out_lo, out_hi, torch.maximum(out_lo.abs(), out_hi.abs()))
+
+
+def _ibp_op(op: Op, lo: torch.Tensor, hi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    if isinstance(op, AffineOp):
+        return _ibp_affine(op, lo, hi)
+    if isinstance(op, QuadraticOp):
+        return _ibp_quadratic(op, lo, hi)
+    return _ibp_activation(op.activation, lo, hi)
+
+
 def interval_bounds(network, low: torch.Tensor, high: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """IBP bounds (B, n_out) of the network's outputs over each box [low, high] (B, d)."""
     lo, hi = _boxes(low, high)
     for op in _as_ops(network):
-        if isinstance(op, AffineOp):
-            lo, hi = _ibp_affine(op, lo, hi)
-        else:
-            lo, hi = _ibp_activation(op.activation, lo, hi)
+        lo, hi = _ibp_op(op, lo, hi)
     return lo, hi
 
 
@@ -294,6 +354,43 @@ def parallel_relaxation(act: Activation, lo: torch.Tensor, hi: torch.Tensor) -> 
     return Relaxation(k, off_lo - pad, k, off_hi + pad)
 
 
+@dataclass(frozen=True)
+class MatrixRelaxation:
+    """a_lo z + c_lo <= q(z) <= a_hi z + c_hi over the input box, for a vector map q: a (B, n_out, n_in)."""
+
+    a_lo: torch.Tensor
+    c_lo: torch.Tensor
+    a_hi: torch.Tensor
+    c_hi: torch.Tensor
+
+
+def quadratic_relaxation(op: QuadraticOp, lo: torch.Tensor, hi: torch.Tensor) -> MatrixRelaxation:
+    """McCormick planes for z_k z_l (below c z_k + a z_l - a c, above d z_k + a z_l - a d with z_k in [a, b],
+    z_l in [c, d]); for z_k^2 the tangent at the midpoint below and the chord above; 1 and z exactly."""
+    batch, n = lo.shape
+    n_out = op.n_out
+    a_lo = torch.zeros(batch, n_out, n, dtype=torch.float64)
+    c_lo = torch.zeros(batch, n_out, dtype=torch.float64)
+    c_lo[:, 0] = 1.0
+    idx = torch.arange(n)
+    a_lo[:, 1 + idx, idx] = 1.0
+    a_hi, c_hi = a_lo.clone(), c_lo.clone()
+    scale = torch.maximum(lo.abs(), hi.abs())
+    for u, (k, m) in enumerate(op.pairs, start=1 + n):
+        a, b, c, d = lo[:, k], hi[:, k], lo[:, m], hi[:, m]
+        if k == m:
+            mid = (a + b) / 2
+            a_lo[:, u, k], c_lo[:, u] = 2 * mid, -mid * mid
+            a_hi[:, u, k], c_hi[:, u] = a + b, -a * b
+        else:
+            a_lo[:, u, k], a_lo[:, u, m], c_lo[:, u] = c, a, -a * c
+            a_hi[:, u, k], a_hi[:, u, m], c_hi[:, u] = d, a, -a * d
+        pad = ROUNDING * (2 * scale[:, k] * scale[:, m] + c_lo[:, u].abs() + c_hi[:, u].abs()) + TINY
+        c_lo[:, u] -= pad
+        c_hi[:, u] += pad
+    return MatrixRelaxation(a_lo, c_lo, a_hi, c_hi)
+
+
 # --- CROWN -------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class LinearBounds:
@@ -320,7 +417,8 @@ class LinearBounds:
         return lo - pad, hi + pad
 
 
-def _backward(ops: Sequence[Op], relaxations: Sequence[Relaxation | None], batch: int) -> LinearBounds:
+def _backward(ops: Sequence[Op], relaxations: Sequence[Relaxation | MatrixRelaxation | None],
+              batch: int) -> LinearBounds:
     """Linear bounds of the outputs of ``ops`` in terms of its input, given each activation's relaxation.
 
     Until the first activation (from the output back) the lower and upper functions coincide and
@@ -347,6 +445,19 @@ def _backward(ops: Sequence[Op], relaxations: Sequence[Relaxation | None], batch
                 a_lo, a_hi = a_lo @ op.weight, a_hi @ op.weight
             continue
         assert rel is not None
+        if isinstance(rel, MatrixRelaxation):
+            if a_lo is None:  # the network ends in the feature map
+                a_lo = a_hi = torch.eye(op.n_out, dtype=torch.float64).expand(batch, op.n_out, op.n_out)
+            off_mag = torch.maximum(rel.c_lo.abs(), rel.c_hi.abs())[..., None]
+            pos_lo = a_lo.clamp(min=0)
+            neg_lo = a_lo - pos_lo
+            pos_hi = a_hi.clamp(min=0)
+            neg_hi = a_hi - pos_hi
+            c_lo = c_lo + (pos_lo @ rel.c_lo[..., None] + neg_lo @ rel.c_hi[..., None])[..., 0]
+            c_hi = c_hi + (pos_hi @ rel.c_hi[..., None] + neg_hi @ rel.c_lo[..., None])[..., 0]
+            mag = mag + torch.maximum((a_lo.abs() @ off_mag)[..., 0], (a_hi.abs() @ off_mag)[..., 0])
+            a_lo, a_hi = pos_lo @ rel.a_lo + neg_lo @ rel.a_hi, pos_hi @ rel.a_hi + neg_hi @ rel.a_lo
+            continue
         if a_lo is None:  # the network ends in an activation
             n = rel.slope_lo.shape[-1]
             a_lo = a_hi = torch.eye(n, dtype=torch.float64).expand(batch, n, n)
@@ -383,7 +494,7 @@ def linear_bounds(network, low: torch.Tensor, high: torch.Tensor,
     ops = _as_ops(network)
     low, high = _boxes(low, high)
     batch = low.shape[0]
-    relaxations: list[Relaxation | None] = []
+    relaxations: list[Relaxation | MatrixRelaxation | None] = []
     ibp_lo, ibp_hi = low, high
     for j, op in enumerate(ops):
         if isinstance(op, AffineOp):
@@ -391,14 +502,17 @@ def linear_bounds(network, low: torch.Tensor, high: torch.Tensor,
             relaxations.append(None)
             continue
         pre_lo, pre_hi = ibp_lo, ibp_hi
-        if intermediate == "crown" and any(isinstance(o, ActivationOp) for o in ops[:j]):  # else IBP is exact
+        if intermediate == "crown" and any(not isinstance(o, AffineOp) for o in ops[:j]):  # else IBP is exact
             lo, hi = _backward(ops[:j], relaxations, batch).concretize(low, high)
             pre_lo, pre_hi = torch.maximum(pre_lo, lo), torch.minimum(pre_hi, hi)
-        relaxations.append(parallel_relaxation(op.activation, pre_lo, pre_hi))
-        ibp_lo, ibp_hi = _ibp_activation(op.activation, pre_lo, pre_hi)
+        if isinstance(op, QuadraticOp):
+            relaxations.append(quadratic_relaxation(op, pre_lo, pre_hi))
+        else:
+            relaxations.append(parallel_relaxation(op.activation, pre_lo, pre_hi))
+        ibp_lo, ibp_hi = _ibp_op(op, pre_lo, pre_hi)
     lb = _backward(ops, relaxations, batch)
     lo, hi = lb.concretize(low, high)
-    if isinstance(ops[-1], ActivationOp):  # a final activation: its relaxation is applied, IBP may still be tighter
+    if not isinstance(ops[-1], AffineOp):  # a final nonlinearity: its relaxation is applied, IBP may be tighter
         lo, hi = torch.maximum(lo, ibp_lo), torch.minimum(hi, ibp_hi)
     return lb, (lo, hi)
 

@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from certify.certificates.features import task_runs
 
@@ -131,16 +132,34 @@ class ConvexCertificate:
 
     # --- region verification --------------------------------------------------------------------------
     def layered(self) -> Any:
-        """A ``LayeredCertificate`` (affine basis only: C is then affine in the state where ``relative`` is)."""
+        """A ``LayeredCertificate`` for region verification: relative coordinates as an affine layer (read off
+        where they are affine), the feature basis (``QuadraticFeatures`` for the quadratic one) and the linear
+        read-out with the structure's levels or offset folded in."""
+        from torch import nn
+
+        from verifiers.bounds import QuadraticFeatures
         from verifiers.box_conditions import LayeredCertificate, affine_layer
 
-        if self.basis != "affine" or self.state_dim is None:
-            raise ValueError(f"region verification of a convex certificate needs the affine basis and a known state "
-                             f"dimension; this one is {self.kind} (products of coordinates are not boundable layers)")
+        if self.state_dim is None:
+            raise ValueError("region verification of a convex certificate needs its state dimension")
         d = self.state_dim
 
         def layers(i: int) -> list:
-            return [affine_layer(lambda s: self.values_at(s, i)[:, None], d)]
+            rel = affine_layer(lambda s: self.relative(s, i), d)
+            n_z = rel.out_features
+            basis = [] if self.basis == "affine" else [QuadraticFeatures(n_z)]
+            w = torch.as_tensor(self.weights, dtype=torch.float64)
+            if self.structure == "levels":
+                weight, bias = level_gap(i) * w, level(i + 1)
+            else:
+                weight, bias = w, self.offset(i)
+            if self.basis == "affine":  # phi = (1, z): the constant feature joins the bias
+                bias, weight = bias + float(weight[0]), weight[1:]
+            out = nn.Linear(weight.numel(), 1).double().requires_grad_(False)
+            with torch.no_grad():
+                out.weight.copy_(weight[None])
+                out.bias.fill_(float(bias))
+            return [rel, *basis, out]
 
         return LayeredCertificate(layers, self.eps, lambda s, i: self.values_at(s, i))
 

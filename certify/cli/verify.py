@@ -8,7 +8,7 @@ every verdict and ``regions.png`` draws them in the (x, y) projection. The
 action is the agent's (an SB3 zip, rebuilt as a torch network) or, without an
 agent, each trajectory's recorded action. LSTM certificates are refused: their
 value depends on the history, so region verification covers MLP certificates
-(and convex certificates of the affine basis, ``certify train --model convex``).
+(and convex certificates, ``certify train --model convex``).
 """
 
 from __future__ import annotations
