@@ -30,7 +30,7 @@ def _pyplot():
 
 
 def _save(fig, stem: str | os.PathLike, formats: Sequence[str]) -> list[Path]:
-    from certify.cli.common import atomic_path
+    from certify.files import atomic_path
 
     out = []
     for fmt in formats:

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from certify.cli.common import atomic_path
+from certify.files import atomic_path
 
 
 @dataclass(frozen=True)

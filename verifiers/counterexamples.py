@@ -119,7 +119,7 @@ def write_parquet(cx: Counterexamples, path: str | os.PathLike) -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from certify.cli.common import atomic_path
+    from certify.files import atomic_path
 
     cols = {}
     for name, arr in cx.columns().items():
@@ -139,7 +139,7 @@ def write_parquet(cx: Counterexamples, path: str | os.PathLike) -> Path:
 
 def write_npz(cx: Counterexamples, path: str | os.PathLike) -> Path:
     """The same columns as arrays in an ``.npz`` (``agent`` as unicode; ``metadata`` a JSON string)."""
-    from certify.cli.common import atomic_path
+    from certify.files import atomic_path
 
     arrays = {k: (v.astype(str) if v.dtype == object else v) for k, v in cx.columns().items()}
     arrays["metadata"] = np.array(json.dumps(cx.metadata, sort_keys=True))

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import torch
@@ -22,6 +21,7 @@ from certify.certificates.features import FeatureMap
 from certify.certificates.margins import MarginRule
 from certify.certificates.models import Certificate, CertificateError, parameterization
 from certify.certificates.networks import build_network
+from certify.files import atomic_path
 from certify.tasks import TaskFamily
 
 FORMAT = "certify-certificate"
@@ -59,14 +59,8 @@ def save_certificate(cert: Certificate, path: str | os.PathLike) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {"header": json.dumps(header_of(cert), sort_keys=True),
                "state_dict": {k: v.detach().clone() for k, v in cert.network.state_dict().items()}}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        torch.save(payload, f)
     return path
 
 

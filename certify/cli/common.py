@@ -7,14 +7,12 @@ import json
 import os
 import platform
 import sys
-import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 from rich.console import Console
 
 from certify.errors import CertifyError
+from certify.files import atomic_path  # noqa: F401  (re-exported: commands write through it)
 
 console = Console()
 err_console = Console(stderr=True)
@@ -27,20 +25,6 @@ class UsageError(CertifyError):
 def fail(message: str) -> None:
     """Stop the command with one line on stderr and exit status 2."""
     raise UsageError(message)
-
-
-@contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path next to ``path``; rename it onto ``path`` only if the block succeeds."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
 
 
 def write_json(path: str | os.PathLike, obj) -> Path:
