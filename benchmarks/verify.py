@@ -19,7 +19,7 @@ time its verification took, re-checked in float64 like the falsifier's witnesses
 regions each finds a violation in. Aim (issue 7): a verdict on every tube of radius 0.05
 within 60 s on two cores.
 
-    python benchmarks/verify.py [--tasks 5,10,15] [--radii 0.01,0.05,0.1] [--stride 5] [--timeout 30]
+    python benchmarks/verify.py [--tasks 5,10,15] [--radii 0.01,0.05,0.1] [--stride 5] [--timeout 30] [--split widest]
     python benchmarks/verify.py --quick       # task 5, stride 20, radii 0.01,0.05
 """
 
@@ -88,6 +88,7 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=30.0)
     ap.add_argument("--agent", default=None, help="SB3 agent zip (default: a fitted MLP agent)")
     ap.add_argument("--fixed", action="store_true", help="use each trajectory's recorded action instead of an agent")
+    ap.add_argument("--split", default="widest", help="branch-and-bound split rule: widest or gradient")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--quick", action="store_true")
@@ -121,11 +122,11 @@ def main() -> None:
                                  for o, n in zip(train.state_offsets[:-1], train.lengths, strict=True)])
         agent = NetworkPolicy(fit_mlp_agent(train.states[acting], train.actions, args.seed), name="fitted MLP")
     action_name = "recorded actions" if agent is None else agent.name
-    settings = RunSettings(search=SearchSettings(timeout_s=args.timeout, seed=args.seed))
+    settings = RunSettings(search=SearchSettings(timeout_s=args.timeout, seed=args.seed, split=args.split))
     rng = np.random.default_rng(args.seed)
 
     print(f"\ncondition 2 in tubes around the oracle's test trajectories (tasks {tasks}, every {args.stride}th "
-          f"state, actions: {action_name}, timeout {args.timeout:g} s, {args.threads} thread(s))")
+          f"state, actions: {action_name}, timeout {args.timeout:g} s, split {args.split}, {args.threads} thread(s))")
     header = (f"{'R':>6} {'regions':>7} {'verified':>8} {'falsif.':>7} {'unknown':>7} {'timeout':>7} "
               f"{'mean s':>7} {'max s':>7} {'boxes/s':>8} | {'sampling: viol.':>15} {'samples':>10}")
     print(header)

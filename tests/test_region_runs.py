@@ -115,3 +115,15 @@ def test_condition_3_on_task_boundaries_is_falsified_for_a_task_blind_certificat
     rec = run_boundary(LayeredCertificate(layers, lambda i: 0.0), parking, [3])[0]
     assert rec.status == "falsified" and rec.margin <= 0 and len(rec.witness) == 4 and len(rec.witness_next) == 4
     assert rec.cert_value - rec.next_cert_value == pytest.approx(rec.margin)
+
+
+def test_regions_across_the_wrap_are_refused_by_the_certificates_own_domain_check(trained, parking):
+    cert, _ = trained
+    lc = from_certificate(cert)
+    assert lc.valid_on(np.array([-12, 2, -0.1, 0.0]), np.array([-11, 3, 0.1, 1.0]), 0)
+    assert not lc.valid_on(np.array([-12, 2, 3.0, 0.0]), np.array([-11, 3, 3.3, 1.0]), 0)  # theta crosses pi
+    settings = RunSettings(angle_margin=0.0)  # the angle guard off: the domain check still refuses
+    regions = regions_from_spec("box:-12,2,3.0,0/-11,3,3.3,1", [0], parking.family(), has_agent=True)
+    policy = NetworkPolicy(torch.nn.Sequential(torch.nn.Linear(4, 2)).double())
+    rec = run_regions(lc, parking, regions, agent=policy, settings=settings)[0]
+    assert rec.status == "unknown" and rec.boxes == 0

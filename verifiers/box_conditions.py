@@ -79,7 +79,13 @@ class LayeredCertificate:
     eps_for_task: Callable[[int], float]
     reference: Callable[[np.ndarray, int], np.ndarray] | None = None
     """C(s, i) through the real input map (float64 numpy), used by ``values``; default: the layers."""
+    domain_check: Callable[[np.ndarray, np.ndarray, int], bool] | None = None
+    """Whether the layers equal the real certificate on the box [low, high] of task i (None: everywhere)."""
     _compiled: dict = field(default_factory=dict, repr=False)
+
+    def valid_on(self, low: np.ndarray, high: np.ndarray, i: int) -> bool:
+        """Whether region verification of task i may use the layers on [low, high] (see ``domain_check``)."""
+        return True if self.domain_check is None else bool(self.domain_check(low, high, int(i)))
 
     def layers(self, i: int) -> list[nn.Module]:
         return list(self.layers_for_task(int(i)))
@@ -435,4 +441,8 @@ def from_certificate(cert: Any) -> LayeredCertificate:
         with torch.no_grad():
             return evaluate(ops, torch.as_tensor(input_map(i)(states)))[:, 0].numpy()
 
-    return LayeredCertificate(layers, cert.eps, reference)
+    def domain_check(low: np.ndarray, high: np.ndarray, i: int) -> bool:
+        fn = input_map(i)
+        return check_affine(fn, affine_layer(fn, features.state_dim), low, high)
+
+    return LayeredCertificate(layers, cert.eps, reference, domain_check)

@@ -138,7 +138,7 @@ class ConvexCertificate:
         from torch import nn
 
         from verifiers.bounds import QuadraticFeatures
-        from verifiers.box_conditions import LayeredCertificate, affine_layer
+        from verifiers.box_conditions import LayeredCertificate, affine_layer, check_affine
 
         if self.state_dim is None:
             raise ValueError("region verification of a convex certificate needs its state dimension")
@@ -161,7 +161,11 @@ class ConvexCertificate:
                 out.bias.fill_(float(bias))
             return [rel, *basis, out]
 
-        return LayeredCertificate(layers, self.eps, lambda s, i: self.values_at(s, i))
+        def domain_check(low: np.ndarray, high: np.ndarray, i: int) -> bool:
+            rel = lambda s: self.relative(s, i)  # noqa: E731
+            return check_affine(rel, affine_layer(rel, d), low, high)
+
+        return LayeredCertificate(layers, self.eps, lambda s, i: self.values_at(s, i), domain_check)
 
     # --- files -------------------------------------------------------------------------------------------
     def to_dict(self) -> dict:

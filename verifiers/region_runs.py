@@ -157,8 +157,9 @@ def run_regions(cert: LayeredCertificate, model: Any, regions: Sequence[Region],
                 progress: Callable[[RegionRecord], None] | None = None) -> list[RegionRecord]:
     """Verify each region's conditions.
 
-    A region within ``angle_margin`` of an angle wrap is ``unknown`` without a search: the
-    certificate's and the agent's input maps are affine only on one branch of the wrap.
+    A region within ``angle_margin`` of an angle wrap, or where the certificate's input map is not
+    affine (``LayeredCertificate.valid_on``, checked at the box's corners), is ``unknown`` without a
+    search: the certificate's and the agent's input maps are affine only on one branch of the wrap.
     """
     family = model.family()
     records = []
@@ -174,9 +175,10 @@ def run_regions(cert: LayeredCertificate, model: Any, regions: Sequence[Region],
             t0 = time.perf_counter()
             goal = family.task(reg.task).goal
             angles = settings.angle_dims if settings.angle_dims is not None else tuple(getattr(goal, "angular", ()))
-            if not _wrap_safe(reg, angles, settings.angle_margin):
+            if not _wrap_safe(reg, angles, settings.angle_margin) or not cert.valid_on(reg.low, reg.high, reg.task):
                 res = RegionResult(Status.UNKNOWN, float("nan"), 0, time.perf_counter() - t0,
-                                   details={"reason": "the region crosses the angle wrap at +-pi"})
+                                   details={"reason": "the region crosses the angle wrap at +-pi, or the "
+                                            "certificate's input map is not affine on it"})
                 prop = None
             elif cond == 1:
                 prop = nonnegativity(cert, reg.task, settings.bounds)
@@ -241,7 +243,8 @@ def run_boundary(cert: LayeredCertificate, model: Any, tasks: Sequence[int], set
         goal = family.task(reg.task).goal
         angles = settings.angle_dims if settings.angle_dims is not None else tuple(getattr(goal, "angular", ()))
         halves = [Region(reg.task, reg.low[k * d:(k + 1) * d], reg.high[k * d:(k + 1) * d], None, "") for k in (0, 1)]
-        if not all(_wrap_safe(h, angles, settings.angle_margin) for h in halves):
+        if not all(_wrap_safe(h, angles, settings.angle_margin) and cert.valid_on(h.low, h.high, h.task + k)
+                   for k, h in enumerate(halves)):
             res = RegionResult(Status.UNKNOWN, float("nan"), 0, time.perf_counter() - t0)
         else:
             res = verify_box(boundary(cert, reg.task, d, settings.bounds), reg.low, reg.high, settings.search)
