@@ -445,3 +445,14 @@ def test_shipped_demo_agents_load_safely_and_solve_the_training_tasks(parking, n
     assert agent.policy.observes_time is observes_time
     ts = agent.rollout(parking, parking.family().train_indices, episodes=2, seed=1)
     assert ts.solved.all()
+
+
+def test_recurrent_policies_are_refused_with_or_without_trust(tmp_path, parking):
+    from sb3_contrib import RecurrentPPO
+
+    path = tmp_path / "lstm.zip"
+    RecurrentPPO("MlpLstmPolicy", gym.make("certify/Parking-v0"), n_steps=16, batch_size=16, n_epochs=1, seed=0,
+                 policy_kwargs={"lstm_hidden_size": 8}).save(path)
+    for trust in (False, True):
+        with pytest.raises(AgentLoadError, match="recurrent policies are not supported"):
+            load_agent(str(path), parking, trust=trust)

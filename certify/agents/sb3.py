@@ -21,6 +21,13 @@ a pickle) is refused with a message naming ``--trust-agent``, which loads with
 plain ``ALGO.load``. Predictions go through the policy's own ``predict`` (what
 ``ALGO.predict`` calls), deterministic unless asked otherwise, so they equal SB3's.
 
+Discrete-action DQN and QR-DQN are not registered: their ``ALGO.predict`` adds
+epsilon-greedy exploration outside the policy, which a rebuilt policy would not
+reproduce for stochastic predictions. Recurrent (``RecurrentPPO``, whose state
+certify's batch rollout does not carry; refused with or without trust), CNN and
+multi-input policies are not MLP policies of a registered algorithm: the safe path
+refuses them.
+
 A certify-specific member ``certify.json`` (see ``certify.agents.observations``)
 may carry the observation transform the agent was trained with; a
 ``vecnormalize.pkl`` next to the zip is applied in evaluation mode
@@ -209,6 +216,9 @@ def identify(data: dict, path: Path) -> tuple[AlgorithmSpec, type]:
                 continue
             return spec, cls
     shown = f"{module}.{qualname}" if qualname else f"a class of {module}"
+    if module == "sb3_contrib.common.recurrent.policies":
+        raise AgentLoadError(f"{path}: policy class {shown}: recurrent policies are not supported (certify's "
+                             f"rollouts carry no recurrent state)")
     raise AgentLoadError(f"{path}: policy class {shown} is not an MLP policy of a known SB3 algorithm; {TRUST_HINT}")
 
 
@@ -393,6 +403,14 @@ def load_trusted(path: Path, algo: str | None) -> tuple[AlgorithmSpec, SB3Policy
 
 
 def _algorithm_of_class(policy_class: Any, data: dict, path: Path) -> AlgorithmSpec:
+    try:
+        from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+    except ImportError:
+        RecurrentActorCriticPolicy = ()  # noqa: N806
+    if isinstance(policy_class, type) and RecurrentActorCriticPolicy and issubclass(policy_class,
+                                                                                 RecurrentActorCriticPolicy):
+        raise AgentLoadError(f"{path}: recurrent policies are not supported (certify's rollouts carry no "
+                             f"recurrent state)")
     for spec in ALGORITHMS.values():
         try:
             algo = _import(spec.target)
