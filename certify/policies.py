@@ -5,7 +5,8 @@
 and a braking-distance speed profile. It solves the default family's tasks
 without knowing the task index: it is a closed-loop controller of the state, so
 it generalizes to far starts by construction. ``RandomPolicy`` is the
-uninformed baseline.
+uninformed baseline. The Reacher and Fetch baselines live beside their
+environments and are registered here by name.
 """
 
 from __future__ import annotations
@@ -77,14 +78,41 @@ class RandomPolicy:
         return self._rng.uniform(-1.0, 1.0, size=(len(obs), self.action_dim))
 
 
+def _joint_swing(model, seed):
+    from certify.envs.reacher import JointSwingPolicy
+
+    return JointSwingPolicy(model)
+
+
+def _greedy_reach(model, seed):
+    from certify.envs.fetch import GreedyReachPolicy
+
+    return GreedyReachPolicy()
+
+
+# name -> (environments it is written for, or None for any; factory(model, seed))
+_SCRIPTED = {
+    "path-follower": (("parking",), lambda model, seed: ParkingPathFollower(model)),
+    "joint-swing": (("reacher",), _joint_swing),
+    "greedy": (("fetch",), _greedy_reach),
+    "random": (None, lambda model, seed: RandomPolicy(model.action_dim, seed)),
+}
+
+
+def scripted_names(env: str | None = None) -> list[str]:
+    """Scripted policies (for ``env`` only, if given)."""
+    return sorted(k for k, (envs, _) in _SCRIPTED.items() if env is None or envs is None or env in envs)
+
+
 def scripted_policy(name: str, model, seed: int = 0):
-    """A scripted policy by name: "path-follower" (Car-Parking) or "random"."""
+    """A scripted policy by name: "path-follower" (Car-Parking), "joint-swing" (Reacher: straight in
+    joint space, hits the stacks in the high tasks), "greedy" (Fetch: straight at the goal) or "random"."""
     from certify.errors import UnknownNameError
 
-    factories = {
-        "path-follower": lambda: ParkingPathFollower(model),
-        "random": lambda: RandomPolicy(model.action_dim, seed),
-    }
-    if name not in factories:
-        raise UnknownNameError(f"unknown scripted policy {name!r}; choose one of: {', '.join(sorted(factories))}")
-    return factories[name]()
+    if name not in _SCRIPTED:
+        raise UnknownNameError(f"unknown scripted policy {name!r}; choose one of: {', '.join(scripted_names())}")
+    envs, factory = _SCRIPTED[name]
+    if envs is not None and model.name not in envs:
+        raise UnknownNameError(f"scripted policy {name!r} is written for {', '.join(envs)}, not {model.name!r}; "
+                               f"for {model.name} choose one of: {', '.join(scripted_names(model.name))}")
+    return factory(model, seed)

@@ -1,8 +1,8 @@
 """``certify demo``: the whole pipeline on embedded defaults.
 
 Plans oracle trajectories on the training tasks, trains the default certificate
-(structured MLP) on them, rolls out the shipped demo agents and the oracle on all
-tasks of the family, checks each against the oracle-trained certificate and
+(structured MLP) on them, rolls out the shipped demo agents (or, for an env with
+none shipped, its scripted baselines) and the oracle on all tasks of the family, checks each against the oracle-trained certificate and
 against a certificate trained on the agent's own training-task trajectories
 (the paper's two bars), prints the table and writes reports, counterexamples,
 Figure 2, certificate traces and a Markdown summary under ``-o``.
@@ -56,6 +56,7 @@ def demo_command(
     from certify.cli.evaluate import check_agents, print_comparison, say, write_comparison
     from certify.envs import make_model
     from certify.evaluation import CertificateBundle
+    from certify.policies import scripted_names
     from certify.tasks import parse_task_range
     from planners.registry import get_planner, plan_tasks
 
@@ -81,9 +82,12 @@ def demo_command(
         f"{log.seconds:.1f} s", quiet)
     bundle = CertificateBundle(cert, output / "certificate.pt", oracle, False, "oracle-trained")
 
-    specs = [str(p) for p in shipped_agents(env)] + [f"oracle:{planner}"]
-    if len(specs) == 1:
-        say(f"no shipped demo agents for {env!r} in examples/agents/: checking the oracle only", quiet)
+    specs = [str(p) for p in shipped_agents(env)]
+    if not specs:  # no trained agents shipped for this env: its scripted baselines stand in
+        specs = [f"scripted:{n}" for n in scripted_names(env) if n != "random"]
+        say(f"no shipped demo agents for {env!r} in examples/agents/: checking scripted baselines "
+            f"({', '.join(specs) or 'none'}) and the oracle", quiet)
+    specs.append(f"oracle:{planner}")
     agents = [load_agent(s, model) for s in specs]
     say(f"3/3 checking {', '.join(a.name for a in agents)} on tasks {indices[0]}..{indices[-1]}", quiet)
     checked = check_agents(agents, model, [bundle], indices, episodes, seed, threshold, output,
