@@ -2,8 +2,9 @@
 
 Plans oracle trajectories on the training tasks, trains the default certificate
 (structured MLP) on them, rolls out the shipped demo agents (or, for an env with
-none shipped, its scripted baselines) and the oracle on all tasks of the family, checks each against the oracle-trained certificate and
-against a certificate trained on the agent's own training-task trajectories
+none shipped, its scripted baselines) and the oracle on all tasks of the family,
+checks each against the oracle-trained certificate and against a certificate
+trained on the agent's own training-task trajectories
 (the paper's two bars), prints the table and writes reports, counterexamples,
 Figure 2, certificate traces and a Markdown summary under ``-o``.
 """
