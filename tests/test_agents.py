@@ -456,3 +456,29 @@ def test_recurrent_policies_are_refused_with_or_without_trust(tmp_path, parking)
     for trust in (False, True):
         with pytest.raises(AgentLoadError, match="recurrent policies are not supported"):
             load_agent(str(path), parking, trust=trust)
+
+
+def test_goal_conditioned_her_agent_loads_safely_and_runs_in_the_simulator(tmp_path):
+    """A stock SAC + HER MultiInputPolicy zip (Dict observations) rebuilt safely; Fetch rolls out in MuJoCo."""
+    robotics = pytest.importorskip("gymnasium_robotics")
+    import stable_baselines3 as sb3
+
+    gym.register_envs(robotics)
+    fetch = certify.make_model("fetch")
+    model = sb3.SAC("MultiInputPolicy", gym.make("FetchReach-v4"), replay_buffer_class=sb3.HerReplayBuffer,
+                    learning_starts=1000, buffer_size=1000, policy_kwargs={"net_arch": [16, 16]}, seed=0, device="cpu")
+    model.learn(60)
+    path = tmp_path / "her.zip"
+    model.save(path)
+    agent = load_agent(str(path), fetch)
+    assert agent.describe()["algorithm"] == "SAC" and agent.describe()["trusted"] is False
+    ref = sb3.SAC.load(path, env=gym.make("certify/FetchReach-v0"), device="cpu")
+    rng = np.random.default_rng(0)
+    obs = {"observation": rng.normal(size=(20, 10)), "achieved_goal": rng.normal(size=(20, 3)),
+           "desired_goal": rng.normal(size=(20, 3))}
+    np.testing.assert_array_equal(agent.policy(obs), ref.predict(obs, deterministic=True)[0])
+    ts = agent.rollout(fetch, [0, 4], episodes=1, seed=0)
+    assert ts.meta["producer"] == "certify.envs.mujoco_rollout" and len(ts) == 2
+    # a Dict agent does not fit Car-Parking: one message with both spaces
+    with pytest.raises(AgentSpaceError, match="agent observation space Dict"):
+        load_agent(str(path), certify.make_model("parking"))

@@ -75,8 +75,12 @@ class PolicyAgent(Agent):
 
     def rollout(self, model: EnvModel, task_indices: Sequence[int], episodes: int = 1, seed: int = 0,
                 starts: np.ndarray | None = None, progress: Progress | None = None) -> TrajectorySet:
-        """Batched rollout of all pairs at once; with ``progress``, one batch per task (same starts, same result)."""
-        from certify.rollout import rollout
+        """Batched rollout of all pairs at once; with ``progress``, one batch per task (same starts, same result).
+
+        Models whose ``needs_simulator`` is true (Fetch) are rolled out through their
+        simulator (``certify.envs.mujoco_rollout.rollout_any``), the others over ``model.step``.
+        """
+        from certify.envs.mujoco_rollout import rollout_any as rollout
 
         task_indices = [int(i) for i in task_indices]
         meta = {"agent": self.describe()}
@@ -103,6 +107,9 @@ def env_action_space(model: EnvModel) -> spaces.Box:
 def _fits(agent_space: spaces.Space, env_space: spaces.Space, bounds: bool) -> bool:
     if type(agent_space) is not type(env_space):
         return False
+    if isinstance(agent_space, spaces.Dict):
+        return set(agent_space.spaces) == set(env_space.spaces) and all(
+            _fits(agent_space[k], env_space[k], bounds) for k in agent_space.spaces)
     if isinstance(agent_space, spaces.Box):
         if agent_space.shape != env_space.shape:
             return False
@@ -115,7 +122,8 @@ def check_spaces(spec: str, model: EnvModel, agent_obs: spaces.Space, agent_act:
                  env_obs: spaces.Space | None = None, note: str = "") -> None:
     """Raise ``AgentSpaceError`` (one line showing both pairs of spaces) unless the agent fits the env.
 
-    Observations must agree in type and shape; actions in type, shape and bounds (an
+    Observations must agree in type and shape (for Dict spaces: keys, and each entry's shape);
+    actions in type, shape and bounds (an
     agent's actions are scaled to its own bounds, so other bounds would change them).
     ``env_obs`` is what the agent should see (the environment's observation space after
     the agent's own transform, if it has one).

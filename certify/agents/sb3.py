@@ -9,11 +9,11 @@ here never decodes them. It rebuilds the policy from:
 - the policy class, identified from its JSON summary (its module and the qualified
   names of the methods it defines) among the MLP policy classes of the registered
   algorithms (``ALGORITHMS``: PPO, A2C, SAC, TD3, DDPG, TQC, ARS, TRPO, CrossQ);
-- the spaces, rebuilt from their JSON summaries (Box and Discrete);
+- the spaces, rebuilt from their JSON summaries (Box, Discrete, and Dict of vector Boxes);
 - ``policy_kwargs`` in their JSON form: net_arch and the other plain values as
   stored, ``activation_fn`` by name among torch's activation modules, the default
-  ``FlattenExtractor``; the optimizer settings are dropped (they do not affect
-  predictions);
+  ``FlattenExtractor`` (``CombinedExtractor`` for Dict observations); the
+  optimizer settings are dropped (they do not affect predictions);
 - ``policy.pth`` through ``torch.load(..., weights_only=True)``, loaded strictly.
 
 Anything else (a custom policy class or features extractor, a value that is only
@@ -65,7 +65,8 @@ class AlgorithmSpec:
     Attributes:
         name: the algorithm's class name (what reports show).
         target: "module:Class" of the algorithm (imported only when needed).
-        policies: names in the algorithm's ``policy_aliases`` that are MLP policies.
+        policies: names in the algorithm's ``policy_aliases`` that are MLP policies (``MultiInputPolicy``:
+            MLPs over the concatenated entries of a Dict observation, as goal-conditioned agents use).
         construct: how the algorithm builds its policy: "on_policy" (with lr_schedule and
             use_sde), "off_policy" (with lr_schedule) or "no_schedule" (ARS).
         requires: keys of ``data`` that only this algorithm (among those sharing a policy class) saves.
@@ -74,7 +75,7 @@ class AlgorithmSpec:
 
     name: str
     target: str
-    policies: tuple[str, ...] = ("MlpPolicy",)
+    policies: tuple[str, ...] = ("MlpPolicy", "MultiInputPolicy")
     construct: str = "off_policy"
     requires: tuple[str, ...] = ()
     matches: str | None = None
@@ -253,10 +254,43 @@ def rebuild_space(entry: Any, name: str, path: Path) -> spaces.Space:
             return spaces.Box(low=low, high=high, shape=shape, dtype=dtype)
         if kind.endswith("spaces.discrete.Discrete'>"):
             return spaces.Discrete(int(entry["n"]), start=int(entry.get("start", 0)))
+        if kind.endswith("spaces.dict.Dict'>"):
+            return _rebuild_dict(entry.get("spaces"), name, path)
     except (KeyError, TypeError, ValueError) as e:
         raise AgentLoadError(f"{path}: cannot read {name} ({type(e).__name__}: {e})") from None
     raise AgentLoadError(f"{path}: {name} of type {kind or 'unknown'} is not supported (Box and Discrete are); "
                          f"{TRUST_HINT}")
+
+
+_BOX_REPR = re.compile(r"'([^']+)': Box\((\S+), (\S+), \(([\d, ]*)\), (\w+)\)")
+
+
+def _rebuild_dict(summary: Any, name: str, path: Path) -> spaces.Dict:
+    """A Dict of vector Boxes from its summary ``"{'key': Box(low, high, (n,), dtype), ...}"``.
+
+    Bounds are kept where the summary gives them as scalars and left unbounded where it
+    gives arrays: for vector (non-image) observations they do not affect predictions.
+    """
+    if not isinstance(summary, str):
+        raise AgentLoadError(f"{path}: the entries of {name} are not stored in readable form; {TRUST_HINT}")
+    entries = _BOX_REPR.findall(summary)
+    if not entries or len(entries) != summary.count(": "):
+        raise AgentLoadError(f"{path}: {name} holds entries other than Boxes ({summary[:120]}); {TRUST_HINT}")
+    out = {}
+    for key, low, high, shape, dtype in entries:
+        dt = np.dtype(dtype)
+        if dt == np.uint8:
+            raise AgentLoadError(f"{path}: {name}[{key!r}] is an image (uint8), not an MLP input; {TRUST_HINT}")
+
+        def bound(text: str, fill: float) -> float:
+            try:
+                return float(text)
+            except ValueError:
+                return fill
+
+        shp = tuple(int(n) for n in shape.replace(" ", "").split(",") if n)
+        out[key] = spaces.Box(low=bound(low, -np.inf), high=bound(high, np.inf), shape=shp, dtype=dt)
+    return spaces.Dict(out)
 
 
 def _activation(text: Any, path: Path) -> type:
@@ -295,7 +329,8 @@ def rebuild_policy_kwargs(entry: Any, policy_class: type, path: Path) -> dict:
         if key == "activation_fn":
             out[key] = _activation(value, path)
         elif key == "features_extractor_class":
-            if value != "<class 'stable_baselines3.common.torch_layers.FlattenExtractor'>":
+            if value not in ("<class 'stable_baselines3.common.torch_layers.FlattenExtractor'>",
+                             "<class 'stable_baselines3.common.torch_layers.CombinedExtractor'>"):
                 raise AgentLoadError(f"{path}: features extractor {value!r} is not SB3's MLP default; {TRUST_HINT}")
         elif key == "features_extractor_kwargs":
             if value not in ({}, None):
@@ -360,7 +395,11 @@ class SB3Policy:
         return self.transform is not None and self.transform.uses_time
 
     def agent_obs(self, obs: np.ndarray, steps: np.ndarray | int | None = None) -> np.ndarray:
-        """The observation the network sees, given the environment's."""
+        """The observation the network sees, given the environment's (Dict observations pass as they are)."""
+        if isinstance(obs, dict):
+            if self.transform is not None or self.normalizer is not None:
+                raise AgentLoadError("observation transforms and vecnormalize apply to array observations only")
+            return obs
         o = np.asarray(obs, dtype=np.float32)
         if self.transform is not None:
             o = self.transform(o, steps)
