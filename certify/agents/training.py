@@ -127,7 +127,7 @@ def train(model: EnvModel, variant: str, seed: int, timesteps: int, output: str 
     from stable_baselines3 import PPO
 
     from certify.agents.vec_env import TaskFamilyVecEnv
-    from certify.cli.common import atomic_path
+    from certify.files import atomic_path
 
     if algo != "ppo":
         raise UnknownNameError(f"unknown training algorithm {algo!r}; choose one of: ppo")
