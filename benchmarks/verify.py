@@ -19,7 +19,7 @@ time its verification took, re-checked in float64 like the falsifier's witnesses
 regions each finds a violation in. Aim (issue 7): a verdict on every tube of radius 0.05
 within 60 s on two cores.
 
-    python benchmarks/verify.py [--tasks 5,10,15] [--radii 0.01,0.05,0.1] [--stride 5] [--timeout 30] [--split widest]
+    python benchmarks/verify.py [--tasks 5,10,15] [--radii 0.01,0.05,0.1] [--stride 5] [--timeout 30] [--split gradient]
     python benchmarks/verify.py --quick       # task 5, stride 20, radii 0.01,0.05
 """
 
@@ -88,7 +88,7 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=30.0)
     ap.add_argument("--agent", default=None, help="SB3 agent zip (default: a fitted MLP agent)")
     ap.add_argument("--fixed", action="store_true", help="use each trajectory's recorded action instead of an agent")
-    ap.add_argument("--split", default="widest", help="branch-and-bound split rule: widest or gradient")
+    ap.add_argument("--split", default="gradient", help="branch-and-bound split rule: gradient or widest")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--quick", action="store_true")
