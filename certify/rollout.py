@@ -10,7 +10,7 @@ gymnasium environment with the same actions gives (tested).
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -55,14 +55,8 @@ def rollout(
     """
     family = family or model.family()
     task_indices = [int(i) for i in task_indices]
-    tasks = {i: family.task(i) for i in set(task_indices)}
-    task_of = np.repeat(np.asarray(task_indices, dtype=np.int64), episodes)
-    if starts is None:
-        starts = start_states(family, task_indices, episodes, seed)
-    starts = np.asarray(starts, dtype=np.float64)
+    tasks, task_of, starts = episode_layout(model, family, task_indices, episodes, seed, starts)
     n = len(task_of)
-    if starts.shape != (n, model.state_dim):
-        raise ValueError(f"starts: expected shape {(n, model.state_dim)}, got {starts.shape}")
 
     horizon = np.array([tasks[i].horizon for i in task_of])
     t_max = int(horizon.max(initial=0))
@@ -110,6 +104,23 @@ def rollout(
     info.update(meta or {})
     return TrajectorySet(states=flat_states, actions=actions[keep_a], lengths=length, task_index=task_of,
                          solved=solved, goal_mask=goal_mask, meta=info)
+
+
+def episode_layout(model: EnvModel, family: TaskFamily, task_indices: list[int], episodes: int, seed: int,
+                   starts: np.ndarray | None) -> tuple[dict, np.ndarray, np.ndarray]:
+    """The (task, episode) pairs of a rollout: the tasks by index, each pair's task, each pair's start.
+
+    Pairs come task by task, ``episodes`` each; starts are seeded by ``start_states``
+    unless given, and must have one row per pair.
+    """
+    tasks = {i: family.task(i) for i in set(task_indices)}
+    task_of = np.repeat(np.asarray(task_indices, dtype=np.int64), episodes)
+    if starts is None:
+        starts = start_states(family, task_indices, episodes, seed)
+    starts = np.asarray(starts, dtype=np.float64)
+    if starts.shape != (len(task_of), model.state_dim):
+        raise ValueError(f"starts: expected shape {(len(task_of), model.state_dim)}, got {starts.shape}")
+    return tasks, task_of, starts
 
 
 def _in_goal(tasks: dict, task_of: np.ndarray, states: np.ndarray) -> np.ndarray:

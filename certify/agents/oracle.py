@@ -20,7 +20,6 @@ import numpy as np
 
 from certify.agents.base import Agent, Progress
 from certify.envs.base import EnvModel
-from certify.tasks import start_states
 from certify.trajectories import Trajectory, TrajectorySet
 
 
@@ -45,17 +44,13 @@ class OracleAgent(Agent):
 
     def rollout(self, model: EnvModel, task_indices: Sequence[int], episodes: int = 1, seed: int = 0,
                 starts: np.ndarray | None = None, progress: Progress | None = None) -> TrajectorySet:
+        from certify.rollout import episode_layout
+
         family = model.family()
         task_indices = [int(i) for i in task_indices]
-        if starts is None:
-            starts = start_states(family, task_indices, episodes, seed)
-        starts = np.asarray(starts, dtype=np.float64)
-        task_of = np.repeat(task_indices, episodes)
-        if starts.shape != (len(task_of), model.state_dim):
-            raise ValueError(f"starts: expected shape {(len(task_of), model.state_dim)}, got {starts.shape}")
+        tasks, task_of, starts = episode_layout(model, family, task_indices, episodes, seed, starts)
         planner = self.make_planner(model)
         seed_of = _episode_seed()
-        tasks = {i: family.task(i) for i in set(task_indices)}
         trajectories, reasons = [], []
         for k, (start, i) in enumerate(zip(starts, task_of, strict=True)):
             task = tasks[int(i)]

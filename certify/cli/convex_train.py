@@ -27,25 +27,14 @@ def train_convex(trajectories: Path, param: str, output: Path, tasks: str | None
     """The ``--model convex`` branch of ``certify train``."""
     import numpy as np
 
-    from certify.cli.train import family_of
-    from certify.tasks import parse_task_range
-    from certify.trajectories import TrajectorySet
+    from certify.cli.train import training_set
     from verifiers.convex import synthesize_for_family
 
     if param not in STRUCTURE_OF_PARAM:
         fail(f"--param: unknown parameterization {param!r}; choose one of: {', '.join(sorted(STRUCTURE_OF_PARAM))}")
-    ts = TrajectorySet.load(trajectories)
-    family = family_of(ts, env)
-    try:
-        indices = parse_task_range(tasks) if tasks else family.train_indices
-    except ValueError as e:
-        fail(f"--tasks: {e}")
-    sel = np.isin(ts.task_index, indices)
-    if not sel.any():
-        fail(f"{trajectories}: no trajectory of tasks {indices[0]}..{indices[-1]}")
-    train = ts.select(sel)
-    name = env or ts.meta.get("env")
-    params = ts.meta.get("params") or {} if (env is None or env == ts.meta.get("env")) else {}
+    train, family = training_set(trajectories, env, tasks)
+    name = env or train.meta.get("env")
+    params = train.meta.get("params") or {} if (env is None or env == train.meta.get("env")) else {}
     t0 = time.perf_counter()
     res = synthesize_for_family(train, family, basis=basis, env=name, structure=STRUCTURE_OF_PARAM[param],
                                 family_params=params)

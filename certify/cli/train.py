@@ -22,6 +22,25 @@ def family_of(ts, env: str | None = None):
     return make_model(name, **params).family()
 
 
+def training_set(trajectories: Path, env: str | None, tasks: str | None):
+    """(training trajectories, family): the file's trajectories of ``tasks`` (default: the training tasks)."""
+    import numpy as np
+
+    from certify.tasks import parse_task_range
+    from certify.trajectories import TrajectorySet
+
+    ts = TrajectorySet.load(trajectories)
+    family = family_of(ts, env)
+    try:
+        indices = parse_task_range(tasks) if tasks else family.train_indices
+    except ValueError as e:
+        fail(f"--tasks: {e}")
+    sel = np.isin(ts.task_index, indices)
+    if not sel.any():
+        fail(f"{trajectories}: no trajectory of tasks {indices[0]}..{indices[-1]}")
+    return ts.select(sel), family
+
+
 def train_command(
     trajectories: Path = typer.Option(..., "--trajectories", help="trajectory set (.npz) that solves its tasks"),
     model: str = typer.Option("mlp", "--model", help="certificate network: mlp or lstm; or convex (LP synthesis)"),
@@ -40,8 +59,6 @@ def train_command(
     from certify.certificates import certificate_sha256, train_certificate
     from certify.certificates.models import PARAMETERIZATIONS
     from certify.certificates.networks import NETWORKS
-    from certify.tasks import parse_task_range
-    from certify.trajectories import TrajectorySet
 
     if model == "convex":  # convex synthesis (verifiers.convex): its own small branch
         from certify.cli.convex_train import train_convex
@@ -53,16 +70,7 @@ def train_command(
         fail(f"--param: unknown parameterization {param!r}; choose one of: {', '.join(sorted(PARAMETERIZATIONS))}")
     if min_steps > max_steps:
         fail(f"--min-steps ({min_steps}) exceeds --max-steps ({max_steps})")
-    ts = TrajectorySet.load(trajectories)
-    family = family_of(ts, env)
-    try:
-        indices = parse_task_range(tasks) if tasks else family.train_indices
-    except ValueError as e:
-        fail(f"--tasks: {e}")
-    sel = np.isin(ts.task_index, indices)
-    if not sel.any():
-        fail(f"{trajectories}: no trajectory of tasks {indices[0]}..{indices[-1]}")
-    train = ts.select(sel)
+    train, family = training_set(trajectories, env, tasks)
     t0 = time.perf_counter()
     cert, log = train_certificate(train, family, model=model, param=param, seed=seed, max_steps=max_steps,
                                   min_steps=min_steps, feed=feed)

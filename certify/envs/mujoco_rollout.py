@@ -23,8 +23,8 @@ import gymnasium as gym
 import numpy as np
 
 from certify.envs.base import EnvModel
-from certify.rollout import PolicyOutputError
-from certify.tasks import TaskFamily, start_states
+from certify.rollout import PolicyOutputError, episode_layout
+from certify.tasks import TaskFamily
 from certify.trajectories import Trajectory, TrajectorySet
 
 EnvFactory = Callable[[], gym.Env]
@@ -63,14 +63,8 @@ def env_rollout(
     """
     family = family or model.family()
     task_indices = [int(i) for i in task_indices]
-    tasks = {i: family.task(i) for i in set(task_indices)}
-    task_of = np.repeat(np.asarray(task_indices, dtype=np.int64), episodes)
-    if starts is None:
-        starts = start_states(family, task_indices, episodes, seed)
-    starts = np.asarray(starts, dtype=np.float64)
+    tasks, task_of, starts = episode_layout(model, family, task_indices, episodes, seed, starts)
     n = len(task_of)
-    if starts.shape != (n, model.state_dim):
-        raise ValueError(f"starts: expected shape {(n, model.state_dim)}, got {starts.shape}")
     if make_env is None:
         kwargs = dict(env_kwargs or {})
         make_env = lambda: gym.make(model.env_id, **kwargs).unwrapped  # noqa: E731
