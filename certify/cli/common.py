@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import platform
 import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from rich.console import Console
@@ -76,6 +78,36 @@ def provenance(seeds: dict | None = None, inputs: dict | None = None) -> dict:
         "seeds": seeds or {},
         "inputs": {k: {"path": str(p), "sha256": sha256_file(p)} for k, p in (inputs or {}).items()},
     }
+
+
+@contextlib.contextmanager
+def progress_bar(label: str, total: int, enabled: bool = True) -> Iterator[Callable[[int], None] | None]:
+    """A rich progress bar over ``total`` items, or None when disabled (not a terminal, or --quiet).
+
+    Yields a callable taking the number of items done so far.
+    """
+    if not (enabled and show_progress()):
+        yield None
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console,
+                  transient=True) as bar:
+        task = bar.add_task(label, total=total)
+        yield lambda done: bar.update(task, completed=done)
+
+
+def counting(update: Callable[[int], None] | None) -> Callable[..., None] | None:
+    """A progress callback that counts its calls (for callers that report each finished item)."""
+    if update is None:
+        return None
+    done = [0]
+
+    def tick(*_args) -> None:
+        done[0] += 1
+        update(done[0])
+
+    return tick
 
 
 def show_progress() -> bool:

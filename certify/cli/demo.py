@@ -18,7 +18,7 @@ from pathlib import Path
 
 import typer
 
-from certify.cli.common import console, fail
+from certify.cli.common import console, counting, fail, progress_bar
 
 
 def shipped_agents(env: str) -> list[Path]:
@@ -69,8 +69,9 @@ def demo_command(
     output.mkdir(parents=True, exist_ok=True)
 
     say(f"1/3 planning oracle trajectories ({planner}) on training tasks {family.train_indices}", quiet)
-    oracle, results = plan_tasks(get_planner(planner, model), model, family.train_indices,
-                                 episodes=oracle_episodes, seed=seed)
+    with progress_bar(f"planning ({planner})", len(family.train_indices) * oracle_episodes, not quiet) as update:
+        oracle, results = plan_tasks(get_planner(planner, model), model, family.train_indices,
+                                     episodes=oracle_episodes, seed=seed, progress=counting(update))
     unsolved = [r for r in results if not r.result.success]
     if unsolved:
         fail(f"the {planner} oracle failed training task {unsolved[0].task_index}: {unsolved[0].result.reason}")

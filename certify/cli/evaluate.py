@@ -53,8 +53,7 @@ def check_agents(agents, model, certificates: list[CertificateBundle], tasks: li
                  single: bool = False, fmt: str = "parquet") -> list[AgentResult]:
     """Roll out every agent on ``tasks`` and check it against every certificate (and its own, if asked)."""
     from certify.cli.check import run_check
-    from certify.cli.common import show_progress
-    from certify.cli.rollout import progress_bar
+    from certify.cli.common import progress_bar
     from certify.evaluation import agent_certificate
 
     family = model.family()
@@ -64,7 +63,7 @@ def check_agents(agents, model, certificates: list[CertificateBundle], tasks: li
     for agent in agents:
         name = safe_name(agent.name, taken)
         total = len(tasks) * episodes
-        with progress_bar(f"rollout {agent.name}", total, show_progress() and not quiet) as progress:
+        with progress_bar(f"rollout {agent.name}", total, not quiet) as progress:
             ts = agent.rollout(model, tasks, episodes=episodes, seed=seed, progress=progress)
         res = AgentResult(name, agent.describe(), ts)
         trained_ok = solved_all_training(ts, family.n_train)

@@ -11,7 +11,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from certify.cli.common import console, fail, show_progress
+from certify.cli.common import console, counting, fail, progress_bar
 
 
 def parse_settings(items: list[str]) -> dict:
@@ -82,15 +82,8 @@ def plan_command(
         fail(f"--set: {e}")
 
     total = len(indices) * episodes
-    if show_progress():
-        from rich.progress import Progress
-
-        with Progress(console=console, transient=True) as bar:
-            job = bar.add_task(f"planning ({planner})", total=total)
-            ts, results = plan_tasks(oracle, model, indices, episodes, seed, family,
-                                     progress=lambda r: bar.advance(job))
-    else:
-        ts, results = plan_tasks(oracle, model, indices, episodes, seed, family)
+    with progress_bar(f"planning ({planner})", total) as update:
+        ts, results = plan_tasks(oracle, model, indices, episodes, seed, family, progress=counting(update))
     console.print(results_table(results, family, f"{env}: {planner}, seed {seed}"))
     unsolved = [r for r in results if not r.result.success]
     console.print(f"solved {total - len(unsolved)}/{total} (task, episode) pairs, "

@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from certify.cli.common import console, fail, show_progress
+from certify.cli.common import console, fail, progress_bar, show_progress
 
 
 def summary_table(ts, family, title: str) -> Table:
@@ -24,18 +21,6 @@ def summary_table(ts, family, title: str) -> Table:
         table.add_row(str(i), family.split(int(i)), str(int(sel.sum())), f"{int(ts.solved[sel].sum())}",
                       f"{(ts.lengths[sel] - 1).mean():.1f}", str(family.task(int(i)).horizon))
     return table
-
-
-@contextlib.contextmanager
-def progress_bar(label: str, total: int, enabled: bool) -> Iterator[Callable[[int], None] | None]:
-    """A rich progress bar over ``total`` items, or None when disabled (not a terminal, or --quiet)."""
-    if not enabled:
-        yield None
-        return
-    with Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console,
-                  transient=True) as bar:
-        task = bar.add_task(label, total=total)
-        yield lambda done: bar.update(task, completed=done)
 
 
 def rollout_command(
