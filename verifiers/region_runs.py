@@ -72,7 +72,10 @@ class RegionRecord:
 
 # --- region specifications ----------------------------------------------------------------------------
 def _tube(arg: str, tasks: Sequence[int], family: Any, trajectories: Any, has_agent: bool) -> list[Region]:
-    r = float(arg)
+    try:
+        r = float(arg)
+    except ValueError:
+        r = float("nan")
     if not r >= 0:
         raise ValueError(f"tube radius must be a non-negative number, got {arg!r}")
     if trajectories is None:

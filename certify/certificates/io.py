@@ -72,7 +72,9 @@ def read_header(path: str | os.PathLike) -> tuple[dict, dict]:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # pickle refused by weights_only, zip errors, truncated files
-        why = f"{type(e).__name__}: {str(e).splitlines()[0][:200] if str(e) else ''}"
+        # torch's own messages run to paragraphs of advice; the first sentence says what failed
+        first = str(e).splitlines()[0].split(". ")[0][:120] if str(e) else ""
+        why = f"{type(e).__name__}: {first}" if first else type(e).__name__
         raise CertificateError(f"{path}: not a certificate file ({why})") from None
     if not isinstance(payload, dict) or "header" not in payload or "state_dict" not in payload:
         raise CertificateError(f"{path}: not a certificate file (no header/state_dict)")
@@ -109,7 +111,9 @@ def load_certificate(path: str | os.PathLike, family: TaskFamily | None = None) 
     except CertificateError:
         raise
     except (KeyError, TypeError, ValueError, RuntimeError) as e:
-        why = f"{type(e).__name__}: {str(e).splitlines()[0][:200] if str(e) else ''}"
+        # torch's own messages run to paragraphs of advice; the first sentence says what failed
+        first = str(e).splitlines()[0].split(". ")[0][:120] if str(e) else ""
+        why = f"{type(e).__name__}: {first}" if first else type(e).__name__
         raise CertificateError(f"{path}: malformed certificate ({why})") from None
 
 
