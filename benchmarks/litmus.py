@@ -1,41 +1,74 @@
-"""The litmus measurement behind the paper's RQ1 and RQ2 on Car-Parking.
+"""The litmus measurement behind the paper's RQ1 and RQ2, on Car-Parking, Reacher and Fetch Reach.
 
-Certificates are trained on oracle trajectories of the training tasks 0..4 (both
-parameterizations x both networks x ``--seeds`` seeds) and checked on a test set
-of tasks 5..19 made of
+Per environment (``--env parking|reacher|fetch|all``, default all), certificates
+are trained on oracle trajectories of the training tasks (both parameterizations x
+both networks x ``--seeds`` seeds) and checked on a test set of the test tasks
+made of
 
 - ``oracle``: oracle trajectories (should pass: few violations);
 - ``perturbed s``: the oracle's actions replayed open loop with Gaussian noise of
   standard deviation s added (clipped to the action box); where the noisy replay
   has neither reached the goal nor violated a constraint when the oracle's actions
-  run out, it continues braking (steering straight) until goal entry, a violation
+  run out, it continues with the env's hold action until goal entry, a violation
   or the task's horizon, as an episode of an agent would: some solve, some fail;
-- ``controls``: the actions of a task-4 oracle trajectory replayed from the test
-  starts, then braking until the horizon (a memorized training solution: fails);
-- ``random``: uniform random actions (fails).
+- ``controls``: the actions of an oracle trajectory of the last training task
+  replayed from the test starts, then the hold action until the horizon (a
+  memorized training solution: fails);
+- the env's scripted baseline (``certify.policies``), rolled out from the oracle's
+  test starts: ``path-follower`` (Car-Parking: a closed-loop controller that solves
+  every task), ``joint-swing`` (Reacher: straight in joint space, hits the stacks in
+  the high tasks), ``greedy`` (Fetch: straight at the goal, solves every task);
+- ``random``: uniform random actions (fails, mostly).
 
-Printed per certificate kind (mean and min..max over seeds): training violation
-%, violation % per kind of test trajectory, the AUROC of a trajectory's violation
-% as a detector of failed trajectories (all test trajectories), the same for near
-misses (the perturbed trajectories cut at their oracle's length, failed = not in
-the goal by then), the share of failed trajectories without any violation, and
-the oracle violation % by test task index. Because Car-Parking has obstacles, a
-failure can be a collision that ends the episode while every transition before it
-made certificate progress; Definition 3.2 does not see constraints, so the
-AUROCs are also printed with the collision-ended failures left out ("no crash"). Each kind is checked as its own
-trajectory set (condition 3 pairs tasks i, i+1 of the same episode within a kind).
+Replays run in the simulator (``gymnasium.make(env_id)``, through
+``planners.arm.execute``): the analytic Car-Parking step, MuJoCo for Reacher and
+Fetch, so a replay's states and its success are the simulator's.
 
-The oracle is a function argument / flag (``--oracle``): ``casadi`` (default,
-``planners``: multiple shooting, replay-verified), ``ompl``, or ``path-follower``
-(the scripted closed-loop ``ParkingPathFollower``).
+How the parking recipe transfers:
 
-    python benchmarks/litmus.py [--oracle casadi] [--seeds 3] [--episodes 2] [--json out.json]
-    python benchmarks/litmus.py --quick         # one seed, one test episode per task, two noise levels
+- All three action boxes are [-1, 1]^m, so the noise levels are stds on the
+  normalized actions, chosen per env (``RECIPES``) to give both solved and failed
+  perturbed trajectories: 0.005-0.05 for Car-Parking; 0.02-0.2 for Reacher (an
+  action of 1 is a 0.1 rad joint increment, a tip move of up to 7 cm, against a
+  2 x 1.2 cm goal box); 0.05-0.5 for Fetch (an action of 1 is a 5 cm gripper
+  displacement target, against a 2.5 cm goal box). ``--noise`` overrides them.
+- Hold action: Car-Parking brakes (steering straight); the arms take the zero
+  action (no joint increment; no gripper displacement), i.e. they stay where the
+  replay left them.
+- Fetch Reach has one fixed start state (eta_{i+1} = eta_i) and no constraints: its
+  test episodes of one task start from the same state (CasADi's plans are then
+  identical; the perturbations and the noise differ), no failure is ever a
+  collision, so the "absorbing" and "no crash" columns equal the plain ones, and
+  ``controls`` replays from the very same start as the training trajectory.
+- Reacher collisions are the simulator's (MuJoCo contacts); "ended by a collision"
+  and the absorbing check use the model's analytic ``violates`` at the last state,
+  which the MuJoCo model matches up to contact tolerances.
+
+Printed per env and certificate kind (mean and min..max over seeds): training
+violation %, violation % per kind of test trajectory, the AUROC of a trajectory's
+violation % as a detector of failed trajectories (all test trajectories), the same
+for near misses (the perturbed trajectories cut at their oracle's length, failed =
+not in the goal by then), the share of failed trajectories without any violation,
+and the oracle violation % by test task index. Because Car-Parking and Reacher
+have obstacles, a failure can be a collision that ends the episode while every
+transition before it made certificate progress; Definition 3.2 does not see
+constraints, so the AUROCs are also printed with the collision-ended failures
+left out ("no crash"). Each kind is checked as its own trajectory set (condition 3
+pairs tasks i, i+1 of the same episode within a kind).
+
+The oracle is a flag (``--oracle``): a planner name (``casadi``, default, for every
+env; ``ompl``; ``ompl-joint`` for Reacher; replay-verified, executed in MuJoCo for
+Fetch) or ``scripted:NAME`` (the solving rollouts of a scripted policy, e.g.
+``scripted:path-follower`` on Car-Parking).
+
+    python benchmarks/litmus.py [--env all] [--oracle casadi] [--seeds 3] [--episodes 2] [--json out.json]
+    python benchmarks/litmus.py --quick         # one seed, one test episode per task, two noise levels per env
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import sys
 import time
@@ -46,24 +79,76 @@ from pathlib import Path
 # run as a script, this file's folder comes first on sys.path and its name would shadow the package
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
+import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 import certify  # noqa: E402
 from certify.certificates import train_certificate  # noqa: E402
-from certify.policies import ParkingPathFollower, RandomPolicy  # noqa: E402
-from certify.rollout import rollout  # noqa: E402
+from certify.envs import env_names  # noqa: E402
+from certify.envs.base import EnvModel  # noqa: E402
+from certify.envs.mujoco_rollout import rollout_any  # noqa: E402
+from certify.policies import scripted_policy  # noqa: E402
+from certify.tasks import TaskFamily  # noqa: E402
 from certify.trajectories import Trajectory, TrajectorySet  # noqa: E402
+from planners.arm import execute  # noqa: E402
 from verifiers.empirical import check  # noqa: E402
+
+# --- per-environment recipe ----------------------------------------------------------------------
+
+HoldAction = Callable[[EnvModel, np.ndarray], np.ndarray]
+"""(model, current state) -> the action a replay continues with once its own actions run out."""
+
+
+def brake(model: EnvModel, s: np.ndarray) -> np.ndarray:
+    """Car-Parking: decelerate towards standstill, steering straight."""
+    p = model.params
+    return np.array([np.clip(-s[3] / (p.accel_max * p.dt), -1.0, 1.0), 0.0])
+
+
+def stay(model: EnvModel, s: np.ndarray) -> np.ndarray:
+    """The arms (Reacher, Fetch): the zero action (joint increments / gripper displacement 0: stay put)."""
+    return np.zeros(model.action_dim)
+
+
+@dataclass(frozen=True)
+class EnvRecipe:
+    """How the parking recipe is instantiated on one environment.
+
+    Attributes:
+        label: the family's display name.
+        hold: the continuation of replays once their actions run out (see ``HoldAction``).
+        noise: default perturbation levels (std of Gaussian noise on the normalized actions in [-1, 1]).
+        quick_noise: the levels of ``--quick``.
+        scripted: the scripted baseline rolled out on the test tasks (``certify.policies``).
+        requires: a module the environment needs (skipped with a note where it is missing), or "".
+    """
+
+    label: str
+    hold: HoldAction
+    noise: str
+    quick_noise: str
+    scripted: str
+    requires: str = ""
+
+
+RECIPES: dict[str, EnvRecipe] = {
+    "parking": EnvRecipe("Car-Parking", brake, "0.005,0.01,0.02,0.05", "0.01,0.05", "path-follower"),
+    "reacher": EnvRecipe("Reacher tower destacking", stay, "0.02,0.05,0.1,0.2", "0.05,0.2", "joint-swing"),
+    "fetch": EnvRecipe("Fetch Reach", stay, "0.05,0.1,0.2,0.5", "0.1,0.5", "greedy",
+                       requires="gymnasium_robotics"),
+}
+
 
 # --- oracle sources -----------------------------------------------------------------------------
 
-OracleSource = Callable[[object, list[int], int, int], TrajectorySet]
+OracleSource = Callable[[EnvModel, list[int], int, int], TrajectorySet]
 """(model, task indices, episodes, seed) -> solving trajectories."""
 
 
 def planner_oracle(name: str) -> OracleSource:
-    def make(model, tasks, episodes, seed):
+    """Trajectories of a planner (``planners.get_planner``; replay-verified, in MuJoCo for Fetch)."""
+    def make(model: EnvModel, tasks: list[int], episodes: int, seed: int) -> TrajectorySet:
         from planners import get_planner, plan_tasks
 
         ts, results = plan_tasks(get_planner(name, model), model, tasks, episodes, seed)
@@ -75,47 +160,59 @@ def planner_oracle(name: str) -> OracleSource:
     return make
 
 
-def follower_oracle(model, tasks, episodes, seed):
-    return rollout(model, ParkingPathFollower(model), tasks, episodes=episodes, seed=seed,
-                   meta={"policy": "path-follower"})
+def scripted_oracle(name: str) -> OracleSource:
+    """The solving trajectories of a scripted policy (e.g. ``path-follower`` on Car-Parking)."""
+    def make(model: EnvModel, tasks: list[int], episodes: int, seed: int) -> TrajectorySet:
+        ts = scripted_rollout(model, name, tasks, episodes, seed)
+        if not ts.solved.all():
+            print(f"  oracle scripted:{name}: {int((~ts.solved).sum())} of {len(ts)} episodes unsolved, left out")
+        return ts.select(ts.solved)
+
+    return make
 
 
-ORACLES: dict[str, OracleSource] = {
-    "casadi": planner_oracle("casadi"),
-    "ompl": planner_oracle("ompl"),
-    "path-follower": follower_oracle,
-}
+def oracle_source(spec: str) -> OracleSource:
+    """``scripted:NAME`` (a scripted policy) or a planner name."""
+    prefix, sep, name = spec.partition(":")
+    return scripted_oracle(name) if sep and prefix == "scripted" else planner_oracle(spec)
+
+
+def scripted_rollout(model: EnvModel, name: str, tasks: list[int], episodes: int, seed: int) -> TrajectorySet:
+    """Roll a scripted policy out (through the simulator where the model needs one), seeded."""
+    return rollout_any(model, scripted_policy(name, model, seed=seed), tasks, episodes=episodes, seed=seed,
+                       meta={"policy": name})
 
 
 # --- test trajectories ----------------------------------------------------------------------------
 
-def brake(model, s: np.ndarray) -> np.ndarray:
-    """Car-Parking: decelerate towards standstill, steering straight."""
-    p = model.params
-    return np.array([np.clip(-s[3] / (p.accel_max * p.dt), -1.0, 1.0), 0.0])
+@dataclass(frozen=True)
+class ContinuedActions:
+    """A ``planners.arm`` tracker: the given actions open loop, then the env's hold action."""
+
+    model: EnvModel
+    hold: HoldAction
+
+    def __call__(self, states: np.ndarray, actions: np.ndarray, k: int, current: np.ndarray) -> np.ndarray:
+        return actions[k] if k < len(actions) else self.hold(self.model, current)
 
 
-def replay_with_continuation(model, family, start, actions, i, max_steps: int | None = None) -> Trajectory:
-    """Replay ``actions`` from ``start`` until goal entry, a violation or the horizon, braking once they run out."""
-    task = family.task(i)
-    horizon = task.horizon if max_steps is None else max_steps
-    s = np.asarray(start, float)
-    states, acts = [s], []
-    solved = bool(task.goal.contains(s))
-    t = 0
-    while not solved and t < horizon:
-        a = model.clip_action(actions[t]) if t < len(actions) else brake(model, s)
-        s = model.step(s, a)
-        states.append(s)
-        acts.append(a)
-        t += 1
-        if model.violates(s):
-            break
-        solved = bool(task.goal.contains(s))
-    states = np.array(states)
-    goal = task.goal.contains(states)
-    violated = bool(model.violates(states[-1])) if len(states) > 1 else False
-    return Trajectory(states, np.array(acts).reshape(-1, model.action_dim), i, bool(goal[-1] and not violated), goal)
+def replay_with_continuation(model: EnvModel, family: TaskFamily, start: np.ndarray, actions: np.ndarray, i: int,
+                             hold: HoldAction | None = None, env: gym.Env | None = None) -> Trajectory:
+    """Replay ``actions`` from ``start`` in the simulator until goal entry, a violation or the horizon.
+
+    Once the actions run out the episode goes on with ``hold`` (default: the env's, ``RECIPES``).
+    ``env`` is a simulator instance to reuse (default: one made, and closed, for this replay).
+    """
+    hold = hold or RECIPES[model.name].hold
+    own = env is None
+    env = gym.make(model.env_id).unwrapped if own else env
+    try:
+        ex = execute(env, model, start, family.task(i), np.asarray(start, float)[None], np.asarray(actions, float),
+                     ContinuedActions(model, hold))
+    finally:
+        if own:
+            env.close()
+    return ex.trajectory
 
 
 def cut(t: Trajectory, n_transitions: int) -> Trajectory:
@@ -131,31 +228,41 @@ def cut(t: Trajectory, n_transitions: int) -> Trajectory:
 
 @dataclass
 class TestSet:
+    """The test trajectories by kind, and the near misses (perturbed trajectories cut at the oracle's length)."""
+
     kinds: dict[str, TrajectorySet]
     near_miss: dict[str, TrajectorySet]
 
 
-def build_test_set(model, family, oracle_test: TrajectorySet, oracle_train: TrajectorySet, noise: list[float],
-                   episodes: int, seed: int) -> TestSet:
+def build_test_set(model: EnvModel, recipe: EnvRecipe, family: TaskFamily, oracle_test: TrajectorySet,
+                   oracle_train: TrajectorySet, noise: list[float], episodes: int, seed: int,
+                   scripted_seed: int) -> TestSet:
+    """Oracle, perturbed, replayed-control, scripted-baseline and random test trajectories (see the docstring)."""
     meta = oracle_test.meta
     kinds = {"oracle": oracle_test}
     near = {}
     rng = np.random.default_rng([seed, 7])
-    for sigma in noise:
-        full, short = [], []
-        for t in oracle_test:
-            noisy = t.actions + sigma * rng.standard_normal(t.actions.shape)
-            p = replay_with_continuation(model, family, t.states[0], noisy, t.task_index)
-            full.append(p)
-            short.append(cut(p, t.n_transitions))
-        kinds[f"perturbed {sigma:g}"] = TrajectorySet.from_trajectories(full, meta)
-        near[f"perturbed {sigma:g}"] = TrajectorySet.from_trajectories(short, meta)
-    last_train = oracle_train[int(np.flatnonzero(oracle_train.task_index == oracle_train.task_index.max())[0])]
-    controls = [replay_with_continuation(model, family, t.states[0], last_train.actions, t.task_index)
-                for t in oracle_test]
-    kinds["controls"] = TrajectorySet.from_trajectories(controls, meta)
-    kinds["random"] = rollout(model, RandomPolicy(model.action_dim, seed=seed), family.test_indices,
-                              episodes=episodes, seed=seed + 100)
+    env = gym.make(model.env_id).unwrapped
+    try:
+        def replay(start: np.ndarray, actions: np.ndarray, i: int) -> Trajectory:
+            return replay_with_continuation(model, family, start, actions, i, recipe.hold, env)
+
+        for sigma in noise:
+            full, short = [], []
+            for t in oracle_test:
+                p = replay(t.states[0], t.actions + sigma * rng.standard_normal(t.actions.shape), t.task_index)
+                full.append(p)
+                short.append(cut(p, t.n_transitions))
+            kinds[f"perturbed {sigma:g}"] = TrajectorySet.from_trajectories(full, meta)
+            near[f"perturbed {sigma:g}"] = TrajectorySet.from_trajectories(short, meta)
+        last = oracle_train[int(np.flatnonzero(oracle_train.task_index == oracle_train.task_index.max())[0])]
+        kinds["controls"] = TrajectorySet.from_trajectories(
+            [replay(t.states[0], last.actions, t.task_index) for t in oracle_test], meta)
+    finally:
+        env.close()
+    kinds[recipe.scripted] = scripted_rollout(model, recipe.scripted, family.test_indices, episodes, scripted_seed)
+    kinds["random"] = rollout_any(model, scripted_policy("random", model, seed=seed), family.test_indices,
+                                  episodes=episodes, seed=seed + 100)
     return TestSet(kinds, near)
 
 
@@ -250,35 +357,25 @@ def table(header: list[str], rows: list[list[str]]) -> None:
         print("  ".join(str(x).rjust(w) for x, w in zip(row, widths, strict=True)))
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--oracle", default="casadi", choices=sorted(ORACLES), help="source of oracle trajectories")
-    ap.add_argument("--seeds", type=int, default=3, help="certificate seeds per kind")
-    ap.add_argument("--episodes", type=int, default=2, help="test episodes per test task")
-    ap.add_argument("--train-episodes", type=int, default=3, help="oracle episodes per training task")
-    ap.add_argument("--noise", default="0.005,0.01,0.02,0.05", help="perturbation levels (action noise std)")
-    ap.add_argument("--kinds", default="structured-mlp,structured-lstm,paper-mlp,paper-lstm",
-                    help="certificates: PARAM-NET[:FEED], e.g. paper-lstm:concatenated (the paper's LSTM feeding)")
-    ap.add_argument("--seed", type=int, default=0, help="seeds the starts and the noise")
-    ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
-    ap.add_argument("--plots", type=Path, default=None,
-                    help="write the paper's two panels per certificate kind here (values: seed 0; loss: all seeds)")
-    ap.add_argument("--quick", action="store_true", help="1 seed, 1 test episode, noise 0.01,0.05")
-    args = ap.parse_args()
-    if args.quick:
-        args.seeds, args.episodes, args.train_episodes, args.noise = 1, 1, 2, "0.01,0.05"
-    torch.set_num_threads(1)
-    noise = [float(x) for x in args.noise.split(",")]
-    model = certify.make_model("parking")
+def run_env(env: str, args: argparse.Namespace) -> dict | None:
+    """Build the test set of ``env``, train and evaluate every certificate kind, print the tables."""
+    recipe = RECIPES[env]
+    if recipe.requires and importlib.util.find_spec(recipe.requires) is None:
+        print(f"{recipe.label}: skipped ({recipe.requires} is not installed)\n")
+        return None
+    noise = [float(x) for x in (args.noise or (recipe.quick_noise if args.quick else recipe.noise)).split(",")]
+    model = certify.make_model(env)
     family = model.family()
-    source = ORACLES[args.oracle]
+    source = oracle_source(args.oracle)
     t0 = time.perf_counter()
     train = source(model, family.train_indices, args.train_episodes, args.seed)
     test_oracle = source(model, family.test_indices, args.episodes, args.seed + 1)
-    tests = build_test_set(model, family, test_oracle, train, noise, args.episodes, args.seed + 2)
+    tests = build_test_set(model, recipe, family, test_oracle, train, noise, args.episodes, args.seed + 2,
+                           scripted_seed=args.seed + 1)
     built = time.perf_counter() - t0
-    print(f"Car-Parking litmus; oracle {args.oracle}: {len(train)} training trajectories (tasks "
-          f"{family.train_indices[0]}..{family.train_indices[-1]}), test set built in {built:.0f} s:")
+    print(f"{recipe.label} litmus (--env {env}); oracle {args.oracle}: {len(train)} training trajectories (tasks "
+          f"{family.train_indices[0]}..{family.train_indices[-1]}), test set (tasks {family.test_indices[0]}.."
+          f"{family.test_indices[-1]}) built in {built:.0f} s:")
     for kind, ts in tests.kinds.items():
         print(f"  {kind:<15} {len(ts):>4} trajectories, {100 * ts.solved.mean():5.1f} % solved")
     nm = np.concatenate([ts.solved for ts in tests.near_miss.values()])
@@ -286,6 +383,7 @@ def main() -> None:
 
     results: dict[str, list[dict]] = {}
     losses: dict[str, list[list[float]]] = {}
+    plots = args.plots / env if args.plots else None
     for kind in args.kinds.split(","):
         name, _, feed = kind.partition(":")
         param, net = name.split("-")
@@ -297,12 +395,24 @@ def main() -> None:
                        train_violations=log.violations)
             results.setdefault(kind, []).append(res)
             losses.setdefault(kind, []).append(log.loss)
-            if args.plots and seed == 0:
-                write_value_plots(cert, family, train, tests, args.plots / kind.replace(":", "-"))
+            if plots and seed == 0:
+                write_value_plots(cert, family, train, tests, plots / kind.replace(":", "-"))
             print(f"  {kind} seed {seed}: {log.epochs} epochs, {log.seconds:.1f} s, training violations "
                   f"{log.violations}; evaluated in {time.perf_counter() - t1:.1f} s")
+    print_tables(family, list(tests.kinds), results)
+    if plots:
+        from certify.plots import plot_training_loss
 
-    kinds = list(tests.kinds)
+        for kind, runs in losses.items():
+            plot_training_loss(runs, plots / kind.replace(":", "-") / "training_loss",
+                               title=f"{recipe.label}, {kind}: training loss over {len(runs)} seeds")
+        print(f"\nwrote plots under {plots}")
+    print()
+    return {"noise": noise, "results": results}
+
+
+def print_tables(family: TaskFamily, kinds: list[str], results: dict[str, list[dict]]) -> None:
+    """Violation % by kind, the detection table and the oracle violation % per test task."""
     print("\nviolation % by kind of test trajectory (mean over seeds, min-max in brackets)")
     table(["certificate", "train"] + kinds,
           [[kind, fmt([r["train_violation_pct"] for r in runs], True)]
@@ -327,17 +437,40 @@ def main() -> None:
     for kind, runs in results.items():
         print(kind.ljust(w) + "".join(f"{np.mean([r['oracle_by_task'].get(i, np.nan) for r in runs]):>6.1f}"
                                        for i in idx))
-    if args.plots:
-        from certify.plots import plot_training_loss
 
-        for kind, runs in losses.items():
-            plot_training_loss(runs, args.plots / kind.replace(":", "-") / "training_loss",
-                               title=f"{kind}: training loss over {len(runs)} seeds")
-        print(f"\nwrote plots under {args.plots}")
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="all", choices=[*env_names(), "all"])
+    ap.add_argument("--oracle", default="casadi",
+                    help="source of oracle trajectories: a planner name or scripted:NAME (e.g. scripted:path-follower)")
+    ap.add_argument("--seeds", type=int, default=3, help="certificate seeds per kind")
+    ap.add_argument("--episodes", type=int, default=2, help="test episodes per test task")
+    ap.add_argument("--train-episodes", type=int, default=3, help="oracle episodes per training task")
+    ap.add_argument("--noise", default=None,
+                    help="perturbation levels (action noise std), for every env (default: per env, see RECIPES)")
+    ap.add_argument("--kinds", default="structured-mlp,structured-lstm,paper-mlp,paper-lstm",
+                    help="certificates: PARAM-NET[:FEED], e.g. paper-lstm:concatenated (the paper's LSTM feeding)")
+    ap.add_argument("--seed", type=int, default=0, help="seeds the starts and the noise")
+    ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
+    ap.add_argument("--plots", type=Path, default=None,
+                    help="write the paper's two panels per env and certificate kind here (values: seed 0; loss: all "
+                         "seeds)")
+    ap.add_argument("--quick", action="store_true", help="1 seed, 1 test episode, two noise levels per env")
+    args = ap.parse_args()
+    if args.quick:
+        args.seeds, args.episodes, args.train_episodes = 1, 1, 2
+    torch.set_num_threads(1)
+    out = {}
+    for env in (list(RECIPES) if args.env == "all" else [args.env]):
+        res = run_env(env, args)
+        if res is not None:
+            out[env] = res
     if args.json:
         args.json.write_text(json.dumps({"oracle": args.oracle, "args": vars(args) | {"json": str(args.json)},
-                                         "results": results}, indent=1, default=float))
-        print(f"\nwrote {args.json}")
+                                         "envs": out}, indent=1,
+                                         default=lambda o: o.item() if hasattr(o, "item") else str(o)))
+        print(f"wrote {args.json}")
 
 
 if __name__ == "__main__":

@@ -74,8 +74,10 @@ class RandomPolicy:
     def __post_init__(self) -> None:
         self._rng = np.random.default_rng(self.seed)
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return self._rng.uniform(-1.0, 1.0, size=(len(obs), self.action_dim))
+    def __call__(self, obs: np.ndarray | dict) -> np.ndarray:
+        # goal-conditioned envs (Fetch) batch observations as a dict of arrays: count rows, not keys
+        n = len(next(iter(obs.values()))) if isinstance(obs, dict) else len(obs)
+        return self._rng.uniform(-1.0, 1.0, size=(n, self.action_dim))
 
 
 def _joint_swing(model, seed):

@@ -25,6 +25,27 @@ def follower_set(parking):
     return rollout(parking, ParkingPathFollower(parking), range(8), episodes=2, seed=0)
 
 
+@pytest.fixture(scope="session")
+def stock_fetch_zip(tmp_path_factory):
+    """An SB3 SAC + HER ``MultiInputPolicy`` zip written by stock SB3 on stock ``FetchReach-v4``.
+
+    A handful of steps below ``learning_starts``: no gradient step, so it checks interfaces, not skill.
+    Skipped where gymnasium-robotics or stable-baselines3 is missing.
+    """
+    pytest.importorskip("gymnasium_robotics")
+    sb3 = pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+
+    stock = gym.make("FetchReach-v4")
+    agent = sb3.SAC("MultiInputPolicy", stock, replay_buffer_class=sb3.HerReplayBuffer, learning_starts=1000,
+                    buffer_size=1000, policy_kwargs=dict(net_arch=[16, 16]), seed=0, device="cpu")
+    agent.learn(60)
+    path = tmp_path_factory.mktemp("stock-fetch") / "fetch.zip"
+    agent.save(path)
+    stock.close()
+    return path
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)

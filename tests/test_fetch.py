@@ -126,15 +126,10 @@ def test_rgb_array_rendering_headless():
     assert img.shape == (96, 96, 3) and img.dtype == np.uint8 and img.std() > 5
 
 
-def test_stock_sb3_her_agent_runs_on_the_family(tmp_path, fetch):
+def test_stock_sb3_her_agent_runs_on_the_family(stock_fetch_zip, fetch):
     """An SB3 SAC + HER MultiInputPolicy zip written on stock FetchReach-v4 loads and acts without conversion."""
     sb3 = pytest.importorskip("stable_baselines3")
-    stock = gym.make("FetchReach-v4")
-    agent = sb3.SAC("MultiInputPolicy", stock, replay_buffer_class=sb3.HerReplayBuffer, learning_starts=1000,
-                    buffer_size=1000, policy_kwargs=dict(net_arch=[16, 16]), seed=0, device="cpu")
-    agent.learn(60)  # no gradient step: this checks the interface, not the skill
-    path = tmp_path / "fetch.zip"
-    agent.save(path)
+    path = stock_fetch_zip
     loaded = sb3.SAC.load(path, env=gym.make("certify/FetchReach-v0"), device="cpu")
     ts = env_rollout(fetch, lambda obs: loaded.predict(obs, deterministic=True)[0], [0, 4, 9], episodes=1,
                      seed=0, n_envs=3)
