@@ -84,7 +84,7 @@ def check_agents(agents, model, certificates: list[CertificateBundle], tasks: li
                             inputs=_inputs(agent.describe(), b.path),
                             extra={"agent_description": agent.describe(), "certificate_label": b.label})
             res.checks[b.label] = art
-            res.scores.append(score(agent.name, b.label, art, trained_ok))
+            res.scores.append(score(name, b.label, art, trained_ok))  # unique: the figure keys bars by it
         results.append(res)
     return results
 

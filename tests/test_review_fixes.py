@@ -1,0 +1,41 @@
+"""Regression tests for bugs found in review (each failed before its fix)."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from certify.certificates import train_certificate
+from certify.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def cert_path(tmp_path_factory, parking, follower_set):
+    train = follower_set.select(follower_set.task_index < 5)
+    cert, _ = train_certificate(train, parking.family(), model="mlp", seed=0)
+    path = tmp_path_factory.mktemp("cert") / "cert.pt"
+    cert.save(path)
+    return path
+
+
+def test_compare_keeps_agents_whose_names_collide_apart(tmp_path, cert_path):
+    """Two zips with the same file name: both agents appear in the scores (figure, summary, report)."""
+    for d, zip_name in (("a", "ppo_clip_x.zip"), ("b", "ppo_time.zip")):
+        (tmp_path / d).mkdir()
+        shutil.copy(ROOT / "examples" / "agents" / zip_name, tmp_path / d / "ppo.zip")
+    out = tmp_path / "cmp"
+    code = main(["compare", "--agent", str(tmp_path / "a" / "ppo.zip"), "--agent", str(tmp_path / "b" / "ppo.zip"),
+                 "--certificate", str(cert_path), "--tasks", "4-5", "--episodes", "1", "-o", str(out), "-q"])
+    assert code == 0
+    report = json.loads((out / "report.json").read_text())
+    names = [a["name"] for a in report["agents"]]
+    assert len(set(names)) == 2, names
+    for a in report["agents"]:  # each row's numbers are those of the report it points to
+        sub = json.loads((out / a["report"]).read_text())
+        assert a["violation_pct"] == sub["summary"]["test"]["violation_pct"]
+    rows = [line for line in (out / "summary.md").read_text().splitlines() if line.startswith("| ppo")]
+    assert len(set(r.split("|")[1] for r in rows)) == 2, rows
