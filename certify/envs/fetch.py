@@ -60,6 +60,7 @@ from gymnasium import spaces
 
 from certify.arrays import NUMPY, ArrayNamespace
 from certify.envs.base import EnvModel
+from certify.envs.episode import TaskEpisode
 from certify.tasks import BoxRegion, TaskFamily, UniformBox
 
 STATE_LABELS = ("x", "y", "z", "finger_r", "finger_l", "vx", "vy", "vz")
@@ -220,7 +221,7 @@ class GreedyReachPolicy:
         return out
 
 
-class FetchReachEnv(gym.Env):
+class FetchReachEnv(TaskEpisode, gym.Env):
     """Gymnasium environment ``certify/FetchReach-v0``: task ``task_index`` of the Fetch Reach family.
 
     Wraps the stock ``FetchReach-v4`` (``env.unwrapped.sim``) with its spaces unchanged.
@@ -248,8 +249,7 @@ class FetchReachEnv(gym.Env):
         self.t = 0
 
     def _set_task(self, i: int) -> None:
-        self.task = self._family.task(int(i))
-        self.task_index = self.task.index
+        super()._set_task(i)
         self.goal = self.model.params.goal_position(self.task_index)
 
     def compute_reward(self, achieved_goal, desired_goal, info):
@@ -273,7 +273,7 @@ class FetchReachEnv(gym.Env):
         obs = self.sim._get_obs()
         self.state = state_of_observation(obs)
         self.t = 0
-        return obs, self._info(bool(self.task.goal.contains(self.state)), False)
+        return obs, self._info(bool(self.task.goal.contains(self.state)), False, stock_is_success=False)
 
     def _drive_to(self, target: np.ndarray, max_steps: int = 100, tol: float = 5e-4) -> None:
         """Move the gripper to ``target`` with its own mocap actions, then zero the velocities."""
@@ -300,12 +300,8 @@ class FetchReachEnv(gym.Env):
         self.t += 1
         success = bool(self.task.goal.contains(self.state))
         truncated = (not success) and self.t >= self.task.horizon
-        out = self._info(success, bool(info.get("is_success", False)))
+        out = self._info(success, False, stock_is_success=bool(info.get("is_success", False)))
         return obs, float(reward), success, truncated, out
-
-    def _info(self, success: bool, stock_success: bool) -> dict:
-        return {"is_success": success, "stock_is_success": stock_success, "violation": False,
-                "task_index": self.task_index, "t": self.t, "distance": float(self.task.goal.distance(self.state))}
 
     def render(self):
         if self.render_mode != "rgb_array":

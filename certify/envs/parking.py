@@ -62,6 +62,7 @@ from gymnasium import spaces
 
 from certify.arrays import NUMPY, ArrayNamespace
 from certify.envs.base import EnvModel
+from certify.envs.episode import TaskEpisode
 from certify.geometry import Rectangle, rectangle_corners, rectangles_overlap
 from certify.tasks import BoxRegion, TaskFamily, UniformBox, wrap_angle
 
@@ -214,7 +215,7 @@ class ParkingModel(EnvModel):
         return {"env": self.name, "env_id": self.env_id, "params": asdict(self.params)}
 
 
-class ParkingEnv(gym.Env):
+class ParkingEnv(TaskEpisode, gym.Env):
     """Gymnasium environment ``certify/Parking-v0`` for task ``task_index`` of the Car-Parking family.
 
     ``reset(seed=..., options={"state": s, "task_index": i})`` starts from a given
@@ -239,10 +240,6 @@ class ParkingEnv(gym.Env):
         self.state = np.asarray(self.model.params.start, dtype=np.float64)
         self.t = 0
 
-    def _set_task(self, i: int) -> None:
-        self.task = self._family.task(int(i))
-        self.task_index = self.task.index
-
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         options = options or {}
@@ -264,15 +261,7 @@ class ParkingEnv(gym.Env):
         s0 = self.state
         self.state = self.model.step(s0, a)
         self.t += 1
-        violated = bool(self.model.violates(self.state))
-        success = bool(self.task.goal.contains(self.state)) and not violated
-        reward = float(self.model.reward(s0, self.state, success, violated))
-        truncated = (not (success or violated)) and self.t >= self.task.horizon
-        return self.model.observe(self.state), reward, success or violated, truncated, self._info(success, violated)
-
-    def _info(self, success: bool, violated: bool) -> dict:
-        return {"is_success": success, "violation": violated, "task_index": self.task_index, "t": self.t,
-                "distance": float(self.task.goal.distance(self.state))}
+        return self._outcome(s0, bool(self.model.violates(self.state)))
 
     def render(self):
         if self.render_mode != "rgb_array":

@@ -66,6 +66,7 @@ from gymnasium import spaces
 
 from certify.arrays import NUMPY, ArrayNamespace
 from certify.envs.base import EnvModel
+from certify.envs.episode import TaskEpisode
 from certify.tasks import BoxRegion, TaskFamily, wrap_angle
 
 STATE_LABELS = ("x", "y", "q1", "q2", "n")
@@ -460,7 +461,7 @@ def build_mujoco_model(p: ReacherParams):
     return spec.compile()
 
 
-class ReacherEnv(gym.Env):
+class ReacherEnv(TaskEpisode, gym.Env):
     """Gymnasium environment ``certify/Reacher-v0``: task ``task_index`` of the tower-destacking family.
 
     MuJoCo holds the arm and the stacks: each step adds the action's joint-angle
@@ -506,8 +507,7 @@ class ReacherEnv(gym.Env):
 
     # --- MuJoCo state ----------------------------------------------------------------------
     def _set_task(self, i: int) -> None:
-        self.task = self._family.task(int(i))
-        self.task_index = self.task.index
+        super()._set_task(i)
         gx, gy = self.model.params.goal_xy(self.task_index)
         tol = self.model.params.goal_tolerance
         self.mj_model.site_pos[self._goal_site] = [gx, 0.0, gy]
@@ -571,15 +571,7 @@ class ReacherEnv(gym.Env):
         q = s0[2:4] + self.model.params.max_joint_step * np.clip(a, -1.0, 1.0)
         self._set_joints(q, s0[4])
         self.t += 1
-        violated = self.mujoco_contact()
-        success = bool(self.task.goal.contains(self.state)) and not violated
-        reward = float(self.model.reward(s0, self.state, success, violated))
-        truncated = (not (success or violated)) and self.t >= self.task.horizon
-        return self.model.observe(self.state), reward, success or violated, truncated, self._info(success, violated)
-
-    def _info(self, success: bool, violated: bool) -> dict:
-        return {"is_success": success, "violation": violated, "task_index": self.task_index, "t": self.t,
-                "distance": float(self.task.goal.distance(self.state))}
+        return self._outcome(s0, self.mujoco_contact())
 
     def render(self):
         if self.render_mode != "rgb_array":
