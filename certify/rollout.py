@@ -40,6 +40,7 @@ def rollout(
     starts: np.ndarray | None = None,
     family: TaskFamily | None = None,
     meta: dict | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> TrajectorySet:
     """Roll ``policy`` on every (task, episode) pair at once.
 
@@ -52,6 +53,7 @@ def rollout(
         starts: explicit start states, shape (len(task_indices) * episodes, state_dim).
         family: the task family (default: the model's).
         meta: extra metadata for the trajectory set.
+        progress: called with the number of finished episodes after each step (display only).
     """
     family = family or model.family()
     task_indices = [int(i) for i in task_indices]
@@ -93,6 +95,8 @@ def rollout(
         solved[idx] = success
         done = violated | success | (t + 1 >= horizon[idx])
         active[idx[done]] = False
+        if progress is not None:
+            progress(int(n - active.sum()))
 
     keep_s = np.arange(t_max + 1)[None, :] < length[:, None]
     keep_a = np.arange(t_max)[None, :] < (length - 1)[:, None]

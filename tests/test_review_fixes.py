@@ -39,3 +39,17 @@ def test_compare_keeps_agents_whose_names_collide_apart(tmp_path, cert_path):
         assert a["violation_pct"] == sub["summary"]["test"]["violation_pct"]
     rows = [line for line in (out / "summary.md").read_text().splitlines() if line.startswith("| ppo")]
     assert len(set(r.split("|")[1] for r in rows)) == 2, rows
+
+
+def test_stochastic_agent_rollout_does_not_depend_on_progress_display(parking):
+    """The CLI passes a progress callback only on a terminal: the trajectories must not change with it."""
+    from certify.agents import load_agent
+
+    spec = str(ROOT / "examples" / "agents" / "ppo_time.zip")
+    plain = load_agent(spec, parking, deterministic=False).rollout(parking, [5, 6, 7], episodes=2, seed=0)
+    calls = []
+    shown = load_agent(spec, parking, deterministic=False).rollout(parking, [5, 6, 7], episodes=2, seed=0,
+                                                                    progress=calls.append)
+    assert calls and calls[-1] == 6 and calls == sorted(calls)
+    assert np.array_equal(plain.lengths, shown.lengths)
+    assert np.array_equal(plain.states, shown.states) and np.array_equal(plain.actions, shown.actions)

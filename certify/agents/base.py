@@ -75,8 +75,11 @@ class PolicyAgent(Agent):
 
     def rollout(self, model: EnvModel, task_indices: Sequence[int], episodes: int = 1, seed: int = 0,
                 starts: np.ndarray | None = None, progress: Progress | None = None) -> TrajectorySet:
-        """Batched rollout of all pairs at once; with ``progress``, one batch per task (same starts, same result).
+        """Batched rollout of all pairs at once, whether or not ``progress`` is given (same result).
 
+        ``progress`` is called as episodes finish. Batching never depends on it: a different
+        batch would change a stochastic policy's draws and, through float rounding, even a
+        network's deterministic actions (the CLI shows progress only on a terminal).
         Models whose ``needs_simulator`` is true (Fetch) are rolled out through their
         simulator (``certify.envs.mujoco_rollout.rollout_any``), the others over ``model.step``.
         """
@@ -86,16 +89,8 @@ class PolicyAgent(Agent):
         meta = {"agent": self.describe()}
         context = self.rng_context(seed) if self.rng_context is not None else contextlib.nullcontext()
         with context:
-            if progress is None:
-                return rollout(model, self.policy, task_indices, episodes=episodes, seed=seed, starts=starts,
-                               meta=meta)
-            parts = []
-            for k, i in enumerate(task_indices):
-                part_starts = None if starts is None else np.asarray(starts)[k * episodes:(k + 1) * episodes]
-                parts.append(rollout(model, self.policy, [i], episodes=episodes, seed=seed, starts=part_starts,
-                                     meta=meta))
-                progress((k + 1) * episodes)
-        return TrajectorySet.concatenate(parts, meta={**parts[0].meta, "tasks": task_indices})
+            return rollout(model, self.policy, task_indices, episodes=episodes, seed=seed, starts=starts,
+                           meta=meta, progress=progress)
 
 
 def env_action_space(model: EnvModel) -> spaces.Box:

@@ -48,6 +48,7 @@ def env_rollout(
     make_env: EnvFactory | None = None,
     n_envs: int = 16,
     env_kwargs: dict | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> TrajectorySet:
     """Roll ``policy`` on every (task, episode) pair through simulator instances of ``model.env_id``.
 
@@ -60,6 +61,7 @@ def env_rollout(
         make_env: builds one environment (default ``gymnasium.make(model.env_id, **env_kwargs).unwrapped``).
         n_envs: how many environment instances run in lock-step.
         env_kwargs: keyword arguments of the default ``make_env`` (family parameters).
+        progress: called with the number of finished episodes after each chunk of the pool (display only).
     """
     family = family or model.family()
     task_indices = [int(i) for i in task_indices]
@@ -76,6 +78,8 @@ def env_rollout(
             for k, traj in zip(chunk, _run_chunk(pool, policy, model, tasks, task_of[chunk], starts[chunk],
                                                  seed, lo), strict=True):
                 trajectories[k] = traj
+            if progress is not None:
+                progress(chunk[-1] + 1)
     finally:
         for env in pool:
             env.close()
@@ -136,15 +140,16 @@ def _run_chunk(pool, policy, model: EnvModel, tasks: dict, task_of: np.ndarray, 
 
 def rollout_any(model: EnvModel, policy: Callable[..., np.ndarray], task_indices: Sequence[int],
                 episodes: int = 1, seed: int = 0, starts: np.ndarray | None = None,
-                family: TaskFamily | None = None, meta: dict | None = None, **env_options: Any) -> TrajectorySet:
+                family: TaskFamily | None = None, meta: dict | None = None,
+                progress: Callable[[int], None] | None = None, **env_options: Any) -> TrajectorySet:
     """``env_rollout`` for models whose ``needs_simulator`` is true (Fetch), else the batched ``certify.rollout``.
 
     ``env_options`` (``make_env``, ``n_envs``, ``env_kwargs``) go to ``env_rollout`` only.
     """
     if getattr(model, "needs_simulator", False):
         return env_rollout(model, policy, task_indices, episodes=episodes, seed=seed, starts=starts, family=family,
-                           meta=meta, **env_options)
+                           meta=meta, progress=progress, **env_options)
     from certify.rollout import rollout
 
     return rollout(model, policy, task_indices, episodes=episodes, seed=seed, starts=starts, family=family,
-                   meta=meta)
+                   meta=meta, progress=progress)
