@@ -53,3 +53,20 @@ def test_stochastic_agent_rollout_does_not_depend_on_progress_display(parking):
     assert calls and calls[-1] == 6 and calls == sorted(calls)
     assert np.array_equal(plain.lengths, shown.lengths)
     assert np.array_equal(plain.states, shown.states) and np.array_equal(plain.actions, shown.actions)
+
+
+def test_scripted_random_agent_follows_the_rollout_seed(parking):
+    """--agent scripted:random --seed S: the actions depend on S, and the same seed gives the same rollout."""
+    from certify.agents import load_agent
+    from certify.policies import RandomPolicy
+    from certify.rollout import rollout
+
+    agent = load_agent("scripted:random", parking)
+    a = agent.rollout(parking, [0, 1], episodes=2, seed=0)
+    b = agent.rollout(parking, [0, 1], episodes=2, seed=1)
+    again = agent.rollout(parking, [0, 1], episodes=2, seed=0)
+    assert not np.array_equal(a.actions[:5], b.actions[:5])
+    assert np.array_equal(a.lengths, again.lengths) and np.array_equal(a.actions, again.actions)
+    # and it is what `certify rollout --policy random --seed 1` rolls out
+    ref = rollout(parking, RandomPolicy(parking.action_dim, 1), [0, 1], episodes=2, seed=1)
+    assert np.array_equal(b.states, ref.states)

@@ -92,13 +92,22 @@ def load_callable_agent(spec: str, model: EnvModel, trust: bool = False, determi
 
 def load_scripted_agent(spec: str, model: EnvModel, trust: bool = False, deterministic: bool = True,
                         algo: str | None = None) -> PolicyAgent:
-    from certify.policies import scripted_policy
+    from certify.policies import RandomPolicy, scripted_policy
 
     name = spec.partition(":")[2]
     policy = scripted_policy(name, model, seed=0)
     info = {"algorithm": type(policy).__name__, "sha256": None, "deterministic": name != "random",
             "vecnormalize": None}
-    return PolicyAgent(name=name, spec=spec, kind="scripted", policy=policy, info=info)
+    rng_context = None
+    if isinstance(policy, RandomPolicy):  # its draws follow the rollout seed (--seed), afresh at every rollout
+        @contextlib.contextmanager
+        def rng_context(seed: int) -> Iterator[None]:
+            import numpy as np
+
+            policy._rng = np.random.default_rng(int(seed))
+            yield
+
+    return PolicyAgent(name=name, spec=spec, kind="scripted", policy=policy, info=info, rng_context=rng_context)
 
 
 def load_oracle_agent(spec: str, model: EnvModel, trust: bool = False, deterministic: bool = True,
