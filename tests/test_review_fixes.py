@@ -70,3 +70,13 @@ def test_scripted_random_agent_follows_the_rollout_seed(parking):
     # and it is what `certify rollout --policy random --seed 1` rolls out
     ref = rollout(parking, RandomPolicy(parking.action_dim, 1), [0, 1], episodes=2, seed=1)
     assert np.array_equal(b.states, ref.states)
+
+
+@pytest.mark.parametrize("model", ["mlp", "convex"])
+def test_train_with_an_env_that_does_not_fit_the_states_is_one_line_exit_2(tmp_path, follower_set, capsys, model):
+    path = tmp_path / "parking.npz"
+    follower_set.save(path)
+    code = main(["train", "--trajectories", str(path), "--env", "reacher", "--model", model,
+                 "-o", str(tmp_path / "c.pt")])
+    err = capsys.readouterr().err
+    assert code == 2 and "dimension 4" in err and len(err.strip().splitlines()) == 1, err

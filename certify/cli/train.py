@@ -19,7 +19,10 @@ def family_of(ts, env: str | None = None):
     if not name:
         fail("the trajectory file names no environment (meta 'env'); pass --env")
     params = ts.meta.get("params") or {} if (env is None or env == ts.meta.get("env")) else {}
-    return make_model(name, **params).family()
+    model = make_model(name, **params)
+    if ts.state_dim != model.state_dim:
+        fail(f"the trajectories have states of dimension {ts.state_dim}, environment {name!r} has {model.state_dim}")
+    return model.family()
 
 
 def training_set(trajectories: Path, env: str | None, tasks: str | None):
