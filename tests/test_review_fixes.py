@@ -80,3 +80,20 @@ def test_train_with_an_env_that_does_not_fit_the_states_is_one_line_exit_2(tmp_p
                  "-o", str(tmp_path / "c.pt")])
     err = capsys.readouterr().err
     assert code == 2 and "dimension 4" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_verify_conditions_2_and_3_together_writes_the_picture(tmp_path, parking, follower_set, capsys):
+    """--conditions 2,3: tube records (d numbers) and boundary records (2 d numbers) in one regions.png."""
+    train = follower_set.select(follower_set.task_index < 5)
+    cert, _ = train_certificate(train, parking.family(), model="mlp", seed=0)
+    cert.env = "parking"
+    cert.save(tmp_path / "cert.pt")
+    follower_set.select([0]).save(tmp_path / "one.npz")
+    out = tmp_path / "out"
+    rc = main(["verify", "--certificate", str(tmp_path / "cert.pt"), "--trajectories", str(tmp_path / "one.npz"),
+               "--region", "tube:0.01", "--conditions", "2,3", "--timeout", "1", "--max-boxes", "50",
+               "-o", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    doc = json.loads((out / "verify.json").read_text())
+    assert {r["condition"] for r in doc["regions"]} == {2, 3}
+    assert (out / "regions.png").stat().st_size > 1000

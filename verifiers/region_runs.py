@@ -315,8 +315,9 @@ def plot_regions(records: Sequence[RegionRecord], path: str | Path, dims: tuple[
                                facecolor=colour, edgecolor=colour, alpha=0.35, linewidth=0.5))
         if r.witness is not None:
             ax.plot(r.witness[i], r.witness[j], "x", color="black", markersize=4)
-    lows = np.array([r.low for r in records]) if records else np.zeros((1, max(dims) + 1))
-    highs = np.array([r.high for r in records]) if records else np.ones((1, max(dims) + 1))
+    k = max(dims) + 1  # condition-3 records hold two states (2 d numbers): plot their first, the goal end
+    lows = np.array([r.low[:k] for r in records]) if records else np.zeros((1, k))
+    highs = np.array([r.high[:k] for r in records]) if records else np.ones((1, k))
     pad = 0.05 * max(1e-6, float(np.ptp(np.r_[lows[:, i], highs[:, i]])))
     ax.set_xlim(lows[:, i].min() - pad, highs[:, i].max() + pad)
     pad = 0.05 * max(1e-6, float(np.ptp(np.r_[lows[:, j], highs[:, j]])))
