@@ -97,3 +97,38 @@ def test_verify_conditions_2_and_3_together_writes_the_picture(tmp_path, parking
     doc = json.loads((out / "verify.json").read_text())
     assert {r["condition"] for r in doc["regions"]} == {2, 3}
     assert (out / "regions.png").stat().st_size > 1000
+
+
+def test_convex_certificate_save_is_atomic(tmp_path, monkeypatch):
+    """A save that fails half-way leaves the previous file as it was (README: nothing half-written)."""
+    import verifiers.convex as convex
+
+    cert = convex.ConvexCertificate(np.ones(3), {0: 0.0}, "affine", lambda s, i: s, lambda i: 0.01, state_dim=2,
+                                    env="parking")
+    path = cert.save(tmp_path / "convex.json")
+    before = path.read_text()
+
+    def bad_dumps(*a, **k):
+        return '{"weights": "\ud800"}'  # a lone surrogate: encoding fails once the file is open
+
+    monkeypatch.setattr(convex.json, "dumps", bad_dumps)
+    with pytest.raises(UnicodeEncodeError):
+        cert.save(path)
+    assert path.read_text() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["convex.json"]
+
+
+def test_regions_picture_is_written_atomically(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    from verifiers.region_runs import RegionRecord, plot_regions
+
+    def half_write(self, fname, *a, **k):
+        Path(fname).write_bytes(b"\x89PNG half")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(Figure, "savefig", half_write)
+    rec = RegionRecord(0, "r", [0.0, 0.0], [1.0, 1.0], "none", 2, "verified", 0.1, 1, 0.0, 0)
+    with pytest.raises(OSError):
+        plot_regions([rec], tmp_path / "regions.png")
+    assert list(tmp_path.iterdir()) == []

@@ -175,9 +175,12 @@ class ConvexCertificate:
 
     def save(self, path: str | Path) -> Path:
         """JSON with the weights, offsets and basis (the family and the margin rule are rebuilt on load)."""
+        from certify.files import atomic_path
+
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_dict(), indent=1))
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(self.to_dict(), indent=1))
         return path
 
 
