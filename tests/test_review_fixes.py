@@ -145,3 +145,18 @@ def test_check_agent_honours_absorbing(tmp_path, cert_path):
     assert plain["absorbing_failures"] is False and absorbed["absorbing_failures"] is True
     assert absorbed["summary"]["absorbed"] > 0  # random driving crashes
     assert absorbed["summary"]["violations"] == plain["summary"]["violations"] + absorbed["summary"]["absorbed"]
+
+
+def test_rollout_policy_on_fetch_goes_through_the_simulator(tmp_path):
+    """--policy on a simulator-backed env (Fetch) used the batched numpy rollout: a traceback for the
+    goal-conditioned greedy policy (array, not dict, observations) and model-only dynamics for others."""
+    pytest.importorskip("gymnasium_robotics")
+    from certify.trajectories import TrajectorySet
+
+    assert main(["rollout", "--env", "fetch", "--policy", "greedy", "--tasks", "0", "-q",
+                 "-o", str(tmp_path / "p.npz")]) == 0
+    assert main(["rollout", "--env", "fetch", "--agent", "scripted:greedy", "--tasks", "0", "-q",
+                 "-o", str(tmp_path / "a.npz")]) == 0
+    p, a = TrajectorySet.load(tmp_path / "p.npz"), TrajectorySet.load(tmp_path / "a.npz")
+    assert p.meta["producer"] == "certify.envs.mujoco_rollout"
+    assert np.array_equal(p.states, a.states) and np.array_equal(p.solved, a.solved)

@@ -63,12 +63,13 @@ def rollout_command(
         mode = "stochastic" if stochastic else "deterministic"
         title = f"{env}: {loaded.name} ({loaded.describe().get('kind')}, {mode}), seed {seed}"
     else:
+        from certify.envs.mujoco_rollout import rollout_any
         from certify.policies import scripted_policy
-        from certify.rollout import rollout
 
         name = policy or "path-follower"
         pol = scripted_policy(name, model, seed)
-        ts = rollout(model, pol, indices, episodes=episodes, seed=seed, meta={"policy": name})
+        # through the simulator where the model needs one (Fetch), as agents are rolled out
+        ts = rollout_any(model, pol, indices, episodes=episodes, seed=seed, meta={"policy": name})
         title = f"{env}: {name}, seed {seed}"
     if not quiet:
         console.print(summary_table(ts, family, title))
