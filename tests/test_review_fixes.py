@@ -160,3 +160,19 @@ def test_rollout_policy_on_fetch_goes_through_the_simulator(tmp_path):
     p, a = TrajectorySet.load(tmp_path / "p.npz"), TrajectorySet.load(tmp_path / "a.npz")
     assert p.meta["producer"] == "certify.envs.mujoco_rollout"
     assert np.array_equal(p.states, a.states) and np.array_equal(p.solved, a.solved)
+
+
+def test_check_agent_passes_feed_to_the_lstm(tmp_path, parking, follower_set, capsys):
+    """--feed with --agent was silently ignored (only --trajectories passed it on)."""
+    train = follower_set.select(follower_set.task_index < 5)
+    lstm, _ = train_certificate(train, parking.family(), model="lstm", seed=0, max_steps=20, min_steps=0)
+    lstm.save(tmp_path / "lstm.pt")
+    base = ["check", "--agent", "scripted:path-follower", "--certificate", str(tmp_path / "lstm.pt"),
+            "--tasks", "0-2", "--quiet"]
+    assert main(base + ["--feed", "bogus", "-o", str(tmp_path / "bad")]) == 2
+    assert "unknown LSTM feed" in capsys.readouterr().err
+    assert main(base + ["--feed", "concatenated", "-o", str(tmp_path / "cat")]) == 0
+    assert main(base + ["-o", str(tmp_path / "single")]) == 0
+    cat = json.loads((tmp_path / "cat" / "report.json").read_text())["tasks"]
+    single = json.loads((tmp_path / "single" / "report.json").read_text())["tasks"]
+    assert [t["min_margin"] for t in cat][1:] != [t["min_margin"] for t in single][1:]

@@ -109,7 +109,7 @@ def check_command(
         fail("give exactly one of --trajectories FILE or --agent SPEC")
     if agent is not None:
         art, title = _check_agent(agent, env, certificate, output, tasks, episodes, seed, trust_agent, stochastic,
-                                  threshold, fmt, quiet, absorbing)
+                                  threshold, fmt, quiet, absorbing, feed)
     else:
         if certificate is None:
             fail("--trajectories needs --certificate")
@@ -140,7 +140,7 @@ def check_command(
 
 
 def _check_agent(spec, env, certificate, output, tasks, episodes, seed, trust, stochastic, threshold, fmt, quiet,
-                 absorbing=False):
+                 absorbing=False, feed=None):
     """Roll the agent out and check it (one agent, one certificate: files directly under ``output``)."""
     from certify.cli.compare import certificates_for, load_agents
     from certify.cli.evaluate import check_agents
@@ -152,7 +152,7 @@ def _check_agent(spec, env, certificate, output, tasks, episodes, seed, trust, s
     agents = load_agents([spec], model, trust, stochastic)
     bundles = certificates_for(model, [certificate] if certificate else [], quiet)
     (res,) = check_agents(agents, model, bundles, indices, episodes, seed, threshold, output, quiet=quiet,
-                          single=True, fmt=fmt, unsafe=model.violates if absorbing else None)
+                          single=True, fmt=fmt, unsafe=model.violates if absorbing else None, feed=feed)
     art = next(iter(res.checks.values()))
     res.trajectories.save(Path(output) / "trajectories.npz")
     art.files.append(Path(output) / "trajectories.npz")

@@ -50,10 +50,12 @@ def say(message: str, quiet: bool) -> None:
 
 def check_agents(agents, model, certificates: list[CertificateBundle], tasks: list[int], episodes: int, seed: int,
                  threshold: float, out_dir: Path, rl_certificates: bool = False, quiet: bool = False,
-                 single: bool = False, fmt: str = "parquet", unsafe=None) -> list[AgentResult]:
+                 single: bool = False, fmt: str = "parquet", unsafe=None,
+                 feed: str | None = None) -> list[AgentResult]:
     """Roll out every agent on ``tasks`` and check it against every certificate (and its own, if asked).
 
-    ``unsafe`` (the env's constraint predicate) turns on the absorbing-failure check (``check --absorbing``).
+    ``unsafe`` (the env's constraint predicate) turns on the absorbing-failure check (``check --absorbing``);
+    ``feed`` is the LSTM feeding (``check --feed``).
     """
     from certify.cli.check import run_check
     from certify.cli.common import progress_bar
@@ -83,7 +85,7 @@ def check_agents(agents, model, certificates: list[CertificateBundle], tasks: li
         for b in bundles:
             where = base if single else base / safe_name(b.label, set())
             art = run_check(ts, b.certificate, where, threshold=threshold, agent=agent.name,
-                            certificate_path=b.path, fmt=fmt, seeds={"rollout": seed}, unsafe=unsafe,
+                            certificate_path=b.path, fmt=fmt, seeds={"rollout": seed}, unsafe=unsafe, feed=feed,
                             inputs=_inputs(agent.describe(), b.path),
                             extra={"agent_description": agent.describe(), "certificate_label": b.label})
             res.checks[b.label] = art
