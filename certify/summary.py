@@ -46,13 +46,15 @@ def figure_violations(scores: Sequence[AgentScore], out_stem: str | os.PathLike,
     ax = fig.add_subplot(1, 1, 1)
     colors = ["tab:blue", "tab:orange", "tab:green", "tab:purple"]
     for c, cert in enumerate(certs):
+        labelled = False  # one legend entry per certificate, on its first bar (the first agent may lack it)
         for a, agent in enumerate(agents):
             s = by_key.get((agent, cert))
             if s is None:
                 continue
             x = a + (c - (len(certs) - 1) / 2) * width
             ax.bar(x, s.violation_pct, width=width * 0.95, color=colors[c % len(colors)],
-                   label=cert if a == 0 else None)
+                   label=None if labelled else cert)
+            labelled = True
             star = "" if s.solved_all_training else "*"
             ax.text(x, s.violation_pct + 1.0, f"{s.passed}/{s.tasks}{star}\n{s.violation_pct:.2f}%",
                     ha="center", va="bottom", fontsize=7)

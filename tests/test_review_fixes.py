@@ -176,3 +176,23 @@ def test_check_agent_passes_feed_to_the_lstm(tmp_path, parking, follower_set, ca
     cat = json.loads((tmp_path / "cat" / "report.json").read_text())["tasks"]
     single = json.loads((tmp_path / "single" / "report.json").read_text())["tasks"]
     assert [t["min_margin"] for t in cat][1:] != [t["min_margin"] for t in single][1:]
+
+
+def test_figure_2_legend_names_a_certificate_the_first_agent_lacks(tmp_path, monkeypatch):
+    """compare --rl-certificates with a first agent that has no RL-trained certificate (e.g. random)."""
+    from matplotlib.axes import Axes
+
+    from certify.summary import AgentScore, figure_violations
+
+    labels = []
+    bar = Axes.bar
+
+    def spy(self, *a, label=None, **k):
+        labels.append(label)
+        return bar(self, *a, label=label, **k)
+
+    monkeypatch.setattr(Axes, "bar", spy)
+    scores = [AgentScore("random", "cert", 0, 2, 50.0, 0, 2, False),
+              AgentScore("follower", "cert", 2, 2, 0.0, 2, 2), AgentScore("follower", "RL-trained", 2, 2, 0.0, 2, 2)]
+    figure_violations(scores, tmp_path / "violations", 10.0)
+    assert sorted(x for x in labels if x) == ["RL-trained", "cert"]
