@@ -196,3 +196,10 @@ def test_figure_2_legend_names_a_certificate_the_first_agent_lacks(tmp_path, mon
               AgentScore("follower", "cert", 2, 2, 0.0, 2, 2), AgentScore("follower", "RL-trained", 2, 2, 0.0, 2, 2)]
     figure_violations(scores, tmp_path / "violations", 10.0)
     assert sorted(x for x in labels if x) == ["RL-trained", "cert"]
+
+
+def test_verify_box_of_the_wrong_dimension_is_one_line_exit_2(tmp_path, cert_path, capsys):
+    rc = main(["verify", "--certificate", str(cert_path), "--region", "box:1,2/3,4", "--agent",
+               str(ROOT / "examples" / "agents" / "ppo_clip_x.zip"), "--tasks", "5", "-o", str(tmp_path / "v")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "4 numbers" in err and len(err.strip().splitlines()) == 1, err

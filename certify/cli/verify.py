@@ -110,6 +110,8 @@ def verify_command(
         if state_conds else []
     if state_conds and not regs:
         fail(f"no regions: {region!r} over tasks {task_list} gave none")
+    if any(r.low.size != model.state_dim for r in regs):
+        fail(f"--region {region!r}: regions of {env_name} states need {model.state_dim} numbers per bound")
     settings = RunSettings(conditions=state_conds, bounds=bounds,
                            search=SearchSettings(timeout_s=timeout, max_boxes=max_boxes, seed=seed))
     console.print(f"verifying {len(regs)} regions x {len(state_conds)} condition(s) ({region}, tasks {task_list})"
