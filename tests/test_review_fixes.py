@@ -203,3 +203,20 @@ def test_verify_box_of_the_wrong_dimension_is_one_line_exit_2(tmp_path, cert_pat
                str(ROOT / "examples" / "agents" / "ppo_clip_x.zip"), "--tasks", "5", "-o", str(tmp_path / "v")])
     err = capsys.readouterr().err
     assert rc == 2 and "4 numbers" in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("change, needle", [({"offsets": []}, "AttributeError"), ({"basis": "nope"}, "basis"),
+                                            ({"structure": "nope"}, "structure"), ({"weights": ["a"]}, "float")])
+def test_malformed_convex_certificate_is_one_line_exit_2(tmp_path, follower_set, capsys, change, needle):
+    """A convex certificate JSON from elsewhere with a wrong field: one line naming the file, exit 2."""
+    ts_path = tmp_path / "runs.npz"
+    follower_set.save(ts_path)
+    doc = {"kind": "convex-levels-quadratic", "basis": "quadratic", "structure": "levels", "weights": [0.0] * 15,
+           "offsets": {"0": 0.0}, "state_dim": 4, "env": "parking", "family_params": {}, "training": {}}
+    doc.update(change)
+    (tmp_path / "c.json").write_text(json.dumps(doc))
+    rc = main(["check", "--trajectories", str(ts_path), "--certificate", str(tmp_path / "c.json"),
+               "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "malformed convex certificate" in err and needle in err, err
+    assert len(err.strip().splitlines()) == 1

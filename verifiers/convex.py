@@ -195,16 +195,28 @@ def margin_eps(family: Any, margins: Any = None) -> Callable[[int], float]:
 def load_convex_certificate(path: str | Path, family: Any = None, margins: Any = None) -> ConvexCertificate:
     """Read ``save``'s JSON; the family is rebuilt from the file's env and parameters unless given."""
     d = json.loads(Path(path).read_text())
+    if not isinstance(d, dict):
+        raise ValueError(f"{path}: malformed convex certificate (not a JSON object)")
+    if d.get("basis") not in FEATURE_BASES:
+        raise ValueError(f"{path}: malformed convex certificate (basis {d.get('basis')!r}, not one of "
+                         f"{', '.join(FEATURE_BASES)})")
+    if d.get("structure", "offsets") not in STRUCTURES:
+        raise ValueError(f"{path}: malformed convex certificate (structure {d.get('structure')!r}, not one of "
+                         f"{', '.join(STRUCTURES)})")
     if family is None:
         if not d.get("env"):
             raise ValueError(f"{path}: the convex certificate names no environment; pass its task family")
         from certify.envs import make_model
 
         family = make_model(d["env"], **(d.get("family_params") or {})).family()
-    return ConvexCertificate(np.asarray(d["weights"], dtype=np.float64), {int(k): float(v) for k, v in
-                             d["offsets"].items()}, d["basis"], family.to_relative, margin_eps(family, margins),
-                             family, d.get("state_dim"), d.get("env"), d.get("training") or {},
-                             d.get("structure", "offsets"), d.get("family_params") or {})
+    try:
+        return ConvexCertificate(np.asarray(d["weights"], dtype=np.float64).reshape(-1),
+                                 {int(k): float(v) for k, v in d["offsets"].items()}, d["basis"],
+                                 family.to_relative, margin_eps(family, margins), family, d.get("state_dim"),
+                                 d.get("env"), d.get("training") or {}, d.get("structure", "offsets"),
+                                 d.get("family_params") or {})
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise ValueError(f"{path}: malformed convex certificate ({type(e).__name__}: {e})") from None
 
 
 def is_convex_file(path: str | Path) -> bool:
