@@ -220,3 +220,19 @@ def test_malformed_convex_certificate_is_one_line_exit_2(tmp_path, follower_set,
     err = capsys.readouterr().err
     assert rc == 2 and "malformed convex certificate" in err and needle in err, err
     assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("edit", ["header_list", "family_list", "margins_list", "version_text"])
+def test_malformed_certificate_header_is_one_line_exit_2(tmp_path, cert_path, follower_set, capsys, edit):
+    import torch
+
+    payload = torch.load(cert_path, weights_only=True)
+    header = json.loads(payload["header"])
+    new = {"header_list": [], "family_list": {**header, "family": []}, "margins_list": {**header, "margins": []},
+           "version_text": {**header, "version": "x"}}[edit]
+    torch.save({"header": json.dumps(new), "state_dict": payload["state_dict"]}, tmp_path / "bad.pt")
+    follower_set.save(tmp_path / "runs.npz")
+    rc = main(["check", "--trajectories", str(tmp_path / "runs.npz"), "--certificate", str(tmp_path / "bad.pt"),
+               "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "bad.pt" in err and len(err.strip().splitlines()) == 1, err

@@ -82,9 +82,14 @@ def read_header(path: str | os.PathLike) -> tuple[dict, dict]:
         header = json.loads(payload["header"])
     except (TypeError, ValueError) as e:
         raise CertificateError(f"{path}: certificate header is not JSON ({e})") from None
+    if not isinstance(header, dict):
+        raise CertificateError(f"{path}: not a certificate file (its header is not a JSON object)")
     if header.get("format") != FORMAT:
         raise CertificateError(f"{path}: not a certificate file (format {header.get('format')!r})")
-    if int(header.get("version", 0)) > VERSION:
+    version = header.get("version", 0)
+    if not isinstance(version, int):
+        raise CertificateError(f"{path}: malformed certificate (format version {version!r})")
+    if version > VERSION:
         raise CertificateError(f"{path}: certificate format version {header['version']} is newer than this certify")
     return header, payload["state_dict"]
 
@@ -110,7 +115,7 @@ def load_certificate(path: str | os.PathLike, family: TaskFamily | None = None) 
                            training=header.get("training") or {})
     except CertificateError:
         raise
-    except (KeyError, TypeError, ValueError, RuntimeError) as e:
+    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
         # torch's own messages run to paragraphs of advice; the first sentence says what failed
         first = str(e).splitlines()[0].split(". ")[0][:120] if str(e) else ""
         why = f"{type(e).__name__}: {first}" if first else type(e).__name__
