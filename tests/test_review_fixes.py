@@ -236,3 +236,22 @@ def test_malformed_certificate_header_is_one_line_exit_2(tmp_path, cert_path, fo
                "-o", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert rc == 2 and "bad.pt" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_agent_zip_with_a_non_string_space_type_is_refused_cleanly(tmp_path, parking):
+    """A stranger's zip whose observation_space ':type:' is not a string: AgentLoadError, not AttributeError."""
+    import zipfile
+
+    from certify.agents import load_agent
+    from certify.agents.errors import AgentLoadError
+
+    src = ROOT / "examples" / "agents" / "ppo_clip_x.zip"
+    with zipfile.ZipFile(src) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    data = json.loads(members["data"])
+    data["observation_space"][":type:"] = {"not": "a string"}
+    with zipfile.ZipFile(tmp_path / "odd.zip", "w") as z:
+        for n, b in members.items():
+            z.writestr(n, json.dumps(data) if n == "data" else b)
+    with pytest.raises(AgentLoadError, match="observation_space"):
+        load_agent(str(tmp_path / "odd.zip"), parking)

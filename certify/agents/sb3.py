@@ -244,6 +244,7 @@ def rebuild_space(entry: Any, name: str, path: Path) -> spaces.Space:
     if not isinstance(entry, dict):
         raise AgentLoadError(f"{path}: data has no readable {name}")
     kind = entry.get(":type:", "")
+    kind = kind if isinstance(kind, str) else ""
     try:
         if kind.endswith("spaces.box.Box'>"):
             shape = tuple(int(n) for n in entry["_shape"])
