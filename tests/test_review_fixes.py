@@ -255,3 +255,21 @@ def test_agent_zip_with_a_non_string_space_type_is_refused_cleanly(tmp_path, par
             z.writestr(n, json.dumps(data) if n == "data" else b)
     with pytest.raises(AgentLoadError, match="observation_space"):
         load_agent(str(tmp_path / "odd.zip"), parking)
+
+
+def test_check_refuses_trajectories_of_a_different_family_variant(tmp_path, cert_path, capsys):
+    """Trajectories made with shift=3 checked against a default-parameter certificate: refused, not mis-scored."""
+    import certify
+    from certify.policies import ParkingPathFollower
+    from certify.rollout import rollout
+
+    variant = certify.make_model("parking", shift=3.0)
+    rollout(variant, ParkingPathFollower(variant), [0, 6], seed=0).save(tmp_path / "v.npz")
+    rc = main(["check", "--trajectories", str(tmp_path / "v.npz"), "--certificate", str(cert_path),
+               "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "shift: 3.0 vs 2.0" in err, err
+    same = certify.make_model("parking", shift=2)  # an int equal to the default is the same family
+    rollout(same, ParkingPathFollower(same), [0, 6], seed=0).save(tmp_path / "s.npz")
+    assert main(["check", "--trajectories", str(tmp_path / "s.npz"), "--certificate", str(cert_path),
+                 "-o", str(tmp_path / "ok"), "-q"]) == 0

@@ -55,6 +55,10 @@ def run_check(ts, cert, out_dir: Path, threshold: float = 10.0, agent: str | Non
         fail(f"--format: unknown format {fmt!r}; choose one of: {', '.join(sorted(WRITERS))}")
     if cert.env and ts.meta.get("env") and ts.meta["env"] != cert.env:
         fail(f"the trajectories are of environment {ts.meta['env']!r}, the certificate of {cert.env!r}")
+    differ = _differing_params(ts.meta.get("params"), getattr(cert, "family_params", None))
+    if differ:
+        fail(f"the trajectories' task family differs from the certificate's ({'; '.join(differ)}): the certificate's "
+             "tasks (goals, starts, horizons, eps) are not those the trajectories were made on")
     result = check(cert, ts, cert.family, threshold=threshold, feed=feed, unsafe=unsafe)
     sha = certificate_sha256(certificate_path) if certificate_path else None
     agent = agent if agent is not None else str(ts.meta.get("agent", ts.meta.get("policy", "")))
@@ -77,6 +81,24 @@ def run_check(ts, cert, out_dir: Path, threshold: float = 10.0, agent: str | Non
         if loss:
             files += plot_training_loss([loss], out_dir / "training_loss", title=f"{cert.kind} training loss")
     return CheckArtefacts(result, report, files)
+
+
+def _differing_params(ts_params, cert_params) -> list[str]:
+    """``name: trajectories vs certificate`` for family parameters that both record and that differ."""
+    import numpy as np
+
+    if not isinstance(ts_params, dict) or not isinstance(cert_params, dict):
+        return []
+    out = []
+    for k in sorted(set(ts_params) & set(cert_params)):
+        a, b = ts_params[k], cert_params[k]
+        try:
+            same = np.array_equal(np.asarray(a, dtype=float), np.asarray(b, dtype=float), equal_nan=True)
+        except (TypeError, ValueError):
+            same = a == b
+        if not same:
+            out.append(f"{k}: {a!r} vs {b!r}")
+    return out
 
 
 def check_command(
