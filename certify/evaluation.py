@@ -126,10 +126,15 @@ def agent_certificate(trajectories: TrajectorySet, model: EnvModel, out_path: Pa
     return CertificateBundle(cert, Path(out_path), train, False, "RL-trained")
 
 
-def solved_all_training(trajectories: TrajectorySet, n_train: int) -> bool:
-    """Whether every training-task trajectory of the set solved its task (the paper's star when not)."""
+def solved_all_training(trajectories: TrajectorySet, n_train: int) -> bool | None:
+    """Whether every training-task trajectory of the set solved its task (the paper's star when not).
+
+    None when the set holds no training-task trajectory (nothing was tested).
+    """
     sel = trajectories.task_index < n_train
-    return bool(sel.any() and trajectories.solved[sel].all())
+    if not sel.any():
+        return None
+    return bool(trajectories.solved[sel].all())
 
 
 def safe_name(name: str, taken: set[str]) -> str:

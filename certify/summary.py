@@ -28,7 +28,13 @@ class AgentScore:
     violation_pct: float
     solved: int
     trajectories: int
-    solved_all_training: bool = True
+    solved_all_training: bool | None = True
+    """None: the agent was not rolled out on the training tasks (no star, "n/a")."""
+
+
+def training_label(solved_all: bool | None, no: str = "no *") -> str:
+    """How tables show whether the agent solved all its training tasks."""
+    return "n/a" if solved_all is None else ("yes" if solved_all else no)
 
 
 def figure_violations(scores: Sequence[AgentScore], out_stem: str | os.PathLike, threshold: float,
@@ -55,7 +61,7 @@ def figure_violations(scores: Sequence[AgentScore], out_stem: str | os.PathLike,
             ax.bar(x, s.violation_pct, width=width * 0.95, color=colors[c % len(colors)],
                    label=None if labelled else cert)
             labelled = True
-            star = "" if s.solved_all_training else "*"
+            star = "*" if s.solved_all_training is False else ""
             ax.text(x, s.violation_pct + 1.0, f"{s.passed}/{s.tasks}{star}\n{s.violation_pct:.2f}%",
                     ha="center", va="bottom", fontsize=7)
     ax.axhline(threshold, color="0.4", ls=":", lw=1, label=f"pass threshold {threshold:g}%")
@@ -84,7 +90,7 @@ def write_summary(path: str | os.PathLike, title: str, scores: Sequence[AgentSco
              "|---|---|---|---|---|---|"]
     for s in scores:
         lines.append(f"| {s.agent} | {s.certificate} | {s.passed}/{s.tasks} | {s.solved}/{s.trajectories} | "
-                     f"{s.violation_pct:.2f} | {'yes' if s.solved_all_training else 'no (*)'} |")
+                     f"{s.violation_pct:.2f} | {training_label(s.solved_all_training, 'no (*)')} |")
     lines.append("")
     lines.extend(notes)
     if notes:

@@ -99,3 +99,12 @@ def test_bad_input_one_line_exit_2(tmp_path, capsys, argv, needle):
     err = capsys.readouterr().err.strip()
     assert needle in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "out").exists()
+
+
+def test_no_star_when_the_training_tasks_were_not_rolled_out(tmp_path, cert_path):
+    out = tmp_path / "cmp"
+    assert main(["compare", "--agent", "scripted:random", "--certificate", str(cert_path), "--tasks", "5-6",
+                 "--episodes", "1", "-o", str(out), "-q"]) == 0
+    (row,) = json.loads((out / "report.json").read_text())["agents"]
+    assert row["solved_all_training"] is None
+    assert "| n/a |" in (out / "summary.md").read_text()

@@ -20,8 +20,8 @@ Parameterizations (``PARAMETERIZATIONS``):
   on task 0 and 0.141 -> 0.106 on task 5, then stays near 0.073 from task 12 on.
   Its within-task decrease then falls below eps_i (condition 2 violations), and
   condition 3 fails on 14 of 19 task boundaries. benchmarks/litmus.py measured,
-  with the CasADi oracle and 3 seeds, 0 % training violations but 36 % (MLP) and
-  48 % (LSTM) oracle test violations, rising with the task index.
+  with the CasADi oracle and 3 seeds, 0 % training violations but 33-36 % (MLP) and
+  48-54 % (LSTM) oracle test violations over runs, rising with the task index.
 
 Inputs come from ``FeatureMap`` (task-relative coordinates when the family has
 them; the task index as a scalar where the parameterization needs it), so any

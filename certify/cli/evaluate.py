@@ -130,13 +130,15 @@ def write_comparison(results: list[AgentResult], out_dir: Path, env: str, thresh
 def comparison_table(results: list[AgentResult], threshold: float):
     from rich.table import Table
 
+    from certify.summary import training_label
+
     table = Table(title=f"test tasks (a task passes at <= {threshold:g} % violations)")
     for col in ("agent", "certificate", "solved", "passed", "violation %", "all training solved"):
         table.add_column(col, justify="right")
     for r in results:
         for s in r.scores:
             table.add_row(s.agent, s.certificate, f"{s.solved}/{s.trajectories}", f"{s.passed}/{s.tasks}",
-                          f"{s.violation_pct:.2f}", "yes" if s.solved_all_training else "[red]no *[/]")
+                          f"{s.violation_pct:.2f}", training_label(s.solved_all_training, "[red]no *[/]"))
     return table
 
 
