@@ -133,8 +133,8 @@ def comparison_table(results: list[AgentResult], threshold: float):
     from certify.summary import training_label
 
     table = Table(title=f"test tasks (a task passes at <= {threshold:g} % violations)")
-    for col in ("agent", "certificate", "solved", "passed", "violation %", "all training solved"):
-        table.add_column(col, justify="right")
+    for col in ("agent", "certificate", "solved", "passed", "violation %", "training solved"):
+        table.add_column(col, justify="right", no_wrap=col in ("agent", "certificate"))
     for r in results:
         for s in r.scores:
             table.add_row(s.agent, s.certificate, f"{s.solved}/{s.trajectories}", f"{s.passed}/{s.tasks}",
