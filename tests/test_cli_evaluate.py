@@ -108,3 +108,10 @@ def test_no_star_when_the_training_tasks_were_not_rolled_out(tmp_path, cert_path
     (row,) = json.loads((out / "report.json").read_text())["agents"]
     assert row["solved_all_training"] is None
     assert "| n/a |" in (out / "summary.md").read_text()
+
+
+def test_fail_over_without_test_tasks_is_refused(tmp_path, cert_path, capsys):
+    code = main(["check", "--agent", "scripted:random", "--certificate", str(cert_path), "--tasks", "0-2",
+                 "--fail-over", "5", "-o", str(tmp_path / "out"), "-q"])
+    assert code == 2
+    assert "no test-task transition was checked" in capsys.readouterr().err

@@ -286,12 +286,12 @@ def write_verify_json(records: Sequence[RegionRecord], path: str | Path, meta: d
             return [clean(v) for v in x]
         return x
 
+    from certify.files import atomic_path
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     doc = {"meta": meta or {}, "summary": summarize(records), "regions": [clean(r.to_dict()) for r in records]}
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(clean(doc), indent=1))
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(clean(doc), indent=1))
     return path
 
 

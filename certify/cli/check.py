@@ -156,6 +156,8 @@ def check_command(
                   f"{s['solved']}/{s['trajectories']} trajectories solved; "
                   f"{100 * s['zero_violation_share']:.0f} % of trajectories without violation")
     console.print(f"wrote {', '.join(str(f) for f in art.files)}")
+    if fail_over is not None and s["test"]["transitions"] == 0:
+        fail("--fail-over gates on the test tasks' violation %, but no test-task transition was checked")
     if fail_over is not None and s["test"]["violation_pct"] > fail_over:
         console.print(f"test violation % {s['test']['violation_pct']:.2f} exceeds --fail-over {fail_over:g}")
         raise typer.Exit(1)
