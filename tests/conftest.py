@@ -17,12 +17,35 @@ def parking_family(parking):
 
 
 @pytest.fixture(scope="session")
+def model(parking):
+    """The default Car-Parking model (the name the certificate, checker and planner tests use)."""
+    return parking
+
+
+@pytest.fixture(scope="session")
+def family(parking_family):
+    return parking_family
+
+
+@pytest.fixture(scope="session")
 def follower_set(parking):
     """Path-follower rollouts: 2 episodes on each of tasks 0..7 (all solve)."""
     from certify.policies import ParkingPathFollower
     from certify.rollout import rollout
 
     return rollout(parking, ParkingPathFollower(parking), range(8), episodes=2, seed=0)
+
+
+@pytest.fixture(scope="session")
+def cert_path(tmp_path_factory, parking, follower_set):
+    """A structured MLP certificate trained on the path follower's training-task trajectories, saved."""
+    from certify.certificates import train_certificate
+
+    train = follower_set.select(follower_set.task_index < 5)
+    cert, _ = train_certificate(train, parking.family(), model="mlp", seed=0)
+    path = tmp_path_factory.mktemp("cert") / "cert.pt"
+    cert.save(path)
+    return path
 
 
 @pytest.fixture(scope="session")

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 
-import certify
 from certify.certificates import (
     CertificateError,
     MarginRule,
@@ -20,16 +19,6 @@ from certify.rollout import rollout
 from certify.trajectories import TrajectorySet
 
 FAST = {"min_steps": 20, "max_steps": 3000}
-
-
-@pytest.fixture(scope="module")
-def model():
-    return certify.make_model("parking")
-
-
-@pytest.fixture(scope="module")
-def family(model):
-    return model.family()
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,6 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-import certify
 from certify.certificates import MarginRule, certificate_sha256, train_certificate
 from certify.cli import main
 from certify.policies import ParkingPathFollower, RandomPolicy
@@ -14,16 +13,6 @@ from certify.rollout import rollout
 from certify.trajectories import Trajectory, TrajectorySet
 from verifiers.counterexamples import counterexamples, read_parquet, write_npz, write_parquet
 from verifiers.empirical import check
-
-
-@pytest.fixture(scope="module")
-def model():
-    return certify.make_model("parking")
-
-
-@pytest.fixture(scope="module")
-def family(model):
-    return model.family()
 
 
 @pytest.fixture(scope="module")

@@ -4,18 +4,8 @@ import json
 
 import pytest
 
-from certify.certificates import train_certificate
 from certify.cli import main
 from certify.trajectories import TrajectorySet
-
-
-@pytest.fixture(scope="module")
-def cert_path(tmp_path_factory, parking, follower_set):
-    train = follower_set.select(follower_set.task_index < 5)
-    cert, _ = train_certificate(train, parking.family(), model="mlp", seed=0)
-    path = tmp_path_factory.mktemp("cert") / "cert.pt"
-    cert.save(path)
-    return path
 
 
 def test_check_agent_writes_report_counterexamples_and_trajectories(tmp_path, cert_path):

@@ -9,7 +9,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import certify
 from certify.arrays import NUMPY
 from certify.cli import main
 from certify.envs.base import EnvModel
@@ -21,16 +20,6 @@ from planners import get_planner, plan_tasks, planner_names, verify_plan
 from planners.adapter import PlanningAdapter, adapter_for
 from planners.base import Candidate, Planner, SearchOutcome
 from planners.scalar import scalar_step
-
-
-@pytest.fixture(scope="module")
-def model():
-    return certify.make_model("parking")
-
-
-@pytest.fixture(scope="module")
-def family(model):
-    return model.family()
 
 
 @pytest.fixture(scope="module")

@@ -13,15 +13,6 @@ from certify.cli import main
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="module")
-def cert_path(tmp_path_factory, parking, follower_set):
-    train = follower_set.select(follower_set.task_index < 5)
-    cert, _ = train_certificate(train, parking.family(), model="mlp", seed=0)
-    path = tmp_path_factory.mktemp("cert") / "cert.pt"
-    cert.save(path)
-    return path
-
-
 def test_compare_keeps_agents_whose_names_collide_apart(tmp_path, cert_path):
     """Two zips with the same file name: both agents appear in the scores (figure, summary, report)."""
     for d, zip_name in (("a", "ppo_clip_x.zip"), ("b", "ppo_time.zip")):
