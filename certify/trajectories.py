@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from certify.errors import TrajectoryFileError
-from certify.files import atomic_path
+from certify.files import atomic_path, json_default
 
 _KEYS = ("states", "actions", "lengths", "task_index", "solved", "goal_mask")
 
@@ -168,7 +168,7 @@ class TrajectorySet:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {k: getattr(self, k) for k in _KEYS}
-        arrays["meta"] = np.array(json.dumps(self.meta, sort_keys=True, default=_json_default))
+        arrays["meta"] = np.array(json.dumps(self.meta, sort_keys=True, default=json_default))
         with atomic_path(path) as tmp, open(tmp, "wb") as f:
             np.savez_compressed(f, **arrays)
         return path
@@ -198,14 +198,6 @@ class TrajectorySet:
             return cls(**arrays, meta=meta)
         except TrajectoryFileError as e:
             raise TrajectoryFileError(f"{path}: {e}") from None
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"meta value of type {type(o).__name__} is not JSON-serializable")
 
 
 def validate(ts: TrajectorySet) -> None:

@@ -21,12 +21,7 @@ from certify.agents.base import Agent, PolicyAgent, check_spaces
 from certify.agents.sb3 import AgentLoadError, load_safe, load_trusted, observation_transform, read_zip
 from certify.agents.vecnormalize import find_vecnormalize, read_vecnormalize, trusted_vecnormalize
 from certify.envs.base import EnvModel
-
-
-def _sha256(path: Path) -> str:
-    from certify.cli.common import sha256_file
-
-    return sha256_file(path)
+from certify.files import sha256_file
 
 
 @contextlib.contextmanager
@@ -66,11 +61,11 @@ def load_sb3_agent(spec: str, model: EnvModel, trust: bool = False, deterministi
     info = {
         "algorithm": algorithm.name,
         "path": str(path),
-        "sha256": _sha256(path),
+        "sha256": sha256_file(path),
         "deterministic": bool(deterministic),
         "trusted": bool(trust),
         "sb3_version": z.sb3_version,
-        "vecnormalize": None if normalizer is None else {**normalizer.describe(), "sha256": _sha256(vec_path)},
+        "vecnormalize": None if normalizer is None else {**normalizer.describe(), "sha256": sha256_file(vec_path)},
         "observation_transform": None if transform is None else transform.to_json(),
         "training": (z.certify or {}).get("training"),
     }
@@ -85,7 +80,7 @@ def load_callable_agent(spec: str, model: EnvModel, trust: bool = False, determi
     obj, source = resolve(spec)
     policy = make_policy(obj, model, spec)
     info = {"algorithm": getattr(obj, "__qualname__", type(obj).__name__), "path": str(source) if source else None,
-            "sha256": _sha256(source) if source is not None and source.is_file() else None,
+            "sha256": sha256_file(source) if source is not None and source.is_file() else None,
             "deterministic": None, "vecnormalize": None}
     return PolicyAgent(name=spec.rpartition(":")[2], spec=spec, kind="callable", policy=policy, info=info)
 

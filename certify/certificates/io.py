@@ -21,7 +21,7 @@ from certify.certificates.features import FeatureMap
 from certify.certificates.margins import MarginRule
 from certify.certificates.models import Certificate, CertificateError, parameterization
 from certify.certificates.networks import build_network
-from certify.files import atomic_path
+from certify.files import atomic_path, sha256_file
 from certify.tasks import TaskFamily
 
 FORMAT = "certify-certificate"
@@ -124,10 +124,4 @@ def load_certificate(path: str | os.PathLike, family: TaskFamily | None = None) 
 
 def certificate_sha256(path: str | os.PathLike) -> str:
     """The sha256 of a certificate file (its identity in reports and counterexample files)."""
-    import hashlib
-
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    return sha256_file(path)

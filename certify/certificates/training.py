@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import time
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
@@ -33,6 +33,7 @@ from certify.certificates.features import FeatureMap
 from certify.certificates.margins import MarginRule
 from certify.certificates.models import Certificate, CertificateError, parameterization
 from certify.certificates.networks import build_network, network_spec, sequence_layouts
+from certify.options import from_kwargs
 from certify.tasks import TaskFamily
 from certify.trajectories import TrajectorySet
 
@@ -72,11 +73,7 @@ class TrainingConfig:
 
     @classmethod
     def from_kwargs(cls, **kwargs) -> TrainingConfig:
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(kwargs) - names)
-        if unknown:
-            raise TypeError(f"unknown training option(s) {unknown}; known: {sorted(names)}")
-        cfg = cls(**kwargs)
+        cfg = from_kwargs(cls, kwargs, "training option")
         if cfg.min_steps < 0 or cfg.max_steps < 1 or cfg.min_steps > cfg.max_steps:
             raise ValueError(f"need 0 <= min_steps <= max_steps, max_steps >= 1; got {cfg.min_steps}, {cfg.max_steps}")
         if cfg.slack < 0 or cfg.stop_margin < 0:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import platform
@@ -14,7 +13,7 @@ from pathlib import Path
 from rich.console import Console
 
 from certify.errors import CertifyError
-from certify.files import atomic_path  # noqa: F401  (re-exported: commands write through it)
+from certify.files import atomic_path, json_default, sha256_file  # noqa: F401  (atomic_path re-exported)
 
 console = Console()
 err_console = Console(stderr=True)
@@ -32,28 +31,8 @@ def fail(message: str) -> None:
 def write_json(path: str | os.PathLike, obj) -> Path:
     """Write JSON atomically (sorted keys, indented)."""
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_default) + "\n")
+        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=json_default) + "\n")
     return Path(path)
-
-
-def _default(o):
-    import numpy as np
-
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"{type(o).__name__} is not JSON-serializable")
-
-
-def sha256_file(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def versions() -> dict:

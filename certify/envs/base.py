@@ -9,12 +9,33 @@ through the same interface.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any
+from dataclasses import asdict, is_dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
 from certify.arrays import NUMPY, ArrayNamespace
+from certify.options import from_kwargs
 from certify.tasks import TaskFamily
+
+
+class FamilyParams:
+    """Mixin for an environment's frozen parameter dataclass.
+
+    Gives keyword construction that names unknown parameters (``label`` says whose),
+    and the horizon rule N_i = horizon_base + horizon_per_task * i shared by the
+    families (the dataclass declares those two fields).
+    """
+
+    label: ClassVar[str] = "environment"
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any):
+        return from_kwargs(cls, kwargs, f"{cls.label} parameter")
+
+    def horizon(self, i: int) -> int:
+        """N_i: the step budget of task i."""
+        return self.horizon_base + self.horizon_per_task * i
 
 
 class EnvModel(ABC):
@@ -54,7 +75,11 @@ class EnvModel(ABC):
 
     def describe(self) -> dict:
         """The constants that define the model and family, for file metadata."""
-        return {"env": self.name, "env_id": self.env_id}
+        out = {"env": self.name, "env_id": self.env_id}
+        params = getattr(self, "params", None)
+        if is_dataclass(params):
+            out["params"] = asdict(params)
+        return out
 
     def clip_action(self, actions: np.ndarray) -> np.ndarray:
         return np.clip(actions, self.action_low, self.action_high)

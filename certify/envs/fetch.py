@@ -51,15 +51,15 @@ from __future__ import annotations
 import contextlib
 import io
 import math
-from dataclasses import asdict, dataclass, fields
-from typing import Any
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from certify.arrays import NUMPY, ArrayNamespace
-from certify.envs.base import EnvModel
+from certify.envs.base import EnvModel, FamilyParams
 from certify.envs.episode import TaskEpisode
 from certify.tasks import BoxRegion, TaskFamily, UniformBox
 
@@ -88,8 +88,10 @@ def make_stock_env(**kwargs: Any) -> gym.Env:
 
 
 @dataclass(frozen=True)
-class FetchParams:
+class FetchParams(FamilyParams):
     """Constants of the Fetch Reach family (metres, steps)."""
+
+    label: ClassVar[str] = "Fetch"
 
     start: tuple[float, ...] = STOCK_START
     goal_offset: tuple[float, float, float] = (0.10, -0.25, -0.05)
@@ -104,14 +106,6 @@ class FetchParams:
     horizon_per_task: int = 0
     n_train: int = 4
     n_tasks: int = 10
-
-    @classmethod
-    def from_kwargs(cls, **kwargs: Any) -> FetchParams:
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(kwargs) - names)
-        if unknown:
-            raise TypeError(f"unknown Fetch parameter(s) {unknown}; known: {sorted(names)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()})
 
     def goal_position(self, i: int) -> np.ndarray:
         """Centre of G_i (x, y, z)."""
@@ -188,7 +182,7 @@ class FetchModel(EnvModel):
             init=UniformBox(center=tuple(p.start), half_width=(0.0,) * 8),
             update_goal=lambda g: g.shifted(shift),  # G_{i+1} = G_i + (0, C, 0)
             update_init=lambda eta: eta,  # eta_{i+1} = eta_i
-            horizon=lambda i: p.horizon_base + p.horizon_per_task * i,
+            horizon=p.horizon,
             n_train=p.n_train,
             n_tasks=p.n_tasks,
             relative=self.relative,
@@ -196,8 +190,7 @@ class FetchModel(EnvModel):
         )
 
     def describe(self) -> dict:
-        return {"env": self.name, "env_id": self.env_id, "params": asdict(self.params),
-                "state_labels": list(STATE_LABELS), "simulator": STOCK_ID}
+        return {**super().describe(), "state_labels": list(STATE_LABELS), "simulator": STOCK_ID}
 
 
 def state_of_observation(obs) -> np.ndarray:

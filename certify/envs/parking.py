@@ -53,23 +53,25 @@ near (-1, 1, 0, 0) and its goal at the origin: what the update function changes
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
-from typing import Any
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from certify.arrays import NUMPY, ArrayNamespace
-from certify.envs.base import EnvModel
+from certify.envs.base import EnvModel, FamilyParams
 from certify.envs.episode import TaskEpisode
 from certify.geometry import Rectangle, rectangle_corners, rectangles_overlap
 from certify.tasks import BoxRegion, TaskFamily, UniformBox, wrap_angle
 
 
 @dataclass(frozen=True)
-class ParkingParams:
+class ParkingParams(FamilyParams):
     """Constants of the Car-Parking model and family (SI units)."""
+
+    label: ClassVar[str] = "Car-Parking"
 
     dt: float = 0.1
     car_length: float = 5.0
@@ -94,14 +96,6 @@ class ParkingParams:
     horizon_per_task: int = 10
     n_train: int = 5
     n_tasks: int = 20
-
-    @classmethod
-    def from_kwargs(cls, **kwargs) -> ParkingParams:
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(kwargs) - names)
-        if unknown:
-            raise TypeError(f"unknown Car-Parking parameter(s) {unknown}; known: {sorted(names)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()})
 
 
 class ParkingModel(EnvModel):
@@ -204,16 +198,12 @@ class ParkingModel(EnvModel):
             init=UniformBox(center=p.start, half_width=p.start_noise),
             update_goal=lambda g: g,  # G_{i+1} = G_i
             update_init=lambda eta: eta.shifted(shift),
-            horizon=lambda i: p.horizon_base + p.horizon_per_task * i,
+            horizon=p.horizon,
             n_train=p.n_train,
             n_tasks=p.n_tasks,
             relative=self.relative,
             params=asdict(p),
         )
-
-    def describe(self) -> dict:
-        return {"env": self.name, "env_id": self.env_id, "params": asdict(self.params)}
-
 
 class ParkingEnv(TaskEpisode, gym.Env):
     """Gymnasium environment ``certify/Parking-v0`` for task ``task_index`` of the Car-Parking family.

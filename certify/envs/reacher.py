@@ -57,15 +57,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, fields, replace
-from typing import Any
+from dataclasses import asdict, dataclass, replace
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from certify.arrays import NUMPY, ArrayNamespace
-from certify.envs.base import EnvModel
+from certify.envs.base import EnvModel, FamilyParams
 from certify.envs.episode import TaskEpisode
 from certify.tasks import BoxRegion, TaskFamily, wrap_angle
 
@@ -73,8 +73,10 @@ STATE_LABELS = ("x", "y", "q1", "q2", "n")
 
 
 @dataclass(frozen=True)
-class ReacherParams:
+class ReacherParams(FamilyParams):
     """Constants of the Reacher tower-destacking model and family (metres, radians, seconds)."""
+
+    label: ClassVar[str] = "Reacher"
 
     dt: float = 0.05
     link1: float = 0.35
@@ -107,14 +109,6 @@ class ReacherParams:
                      (self.target_x, self.n_tasks * self.box_height)):
             if math.hypot(x, y - self.base_height) >= reach:
                 raise ValueError(f"stack top ({x}, {y}) is out of the arm's reach {reach}")
-
-    @classmethod
-    def from_kwargs(cls, **kwargs: Any) -> ReacherParams:
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(kwargs) - names)
-        if unknown:
-            raise TypeError(f"unknown Reacher parameter(s) {unknown}; known: {sorted(names)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()})
 
     # --- derived geometry ------------------------------------------------------------
     def start_xy(self, i: int) -> tuple[float, float]:
@@ -401,7 +395,7 @@ class ReacherModel(EnvModel):
             init=init,
             update_goal=lambda g: g.shifted((0.0, h, 0.0, 0.0, 1.0)),  # G_{i+1} = G_i + (0, C + 1): one box up
             update_init=lambda eta: eta.shifted((0.0, -h, 0.0, 0.0, 1.0)),  # eta_i(s + (0, H - C)): one box down
-            horizon=lambda i: p.horizon_base + p.horizon_per_task * i,
+            horizon=p.horizon,
             n_train=p.n_train,
             n_tasks=p.n_tasks,
             relative=self.relative,
@@ -409,8 +403,7 @@ class ReacherModel(EnvModel):
         )
 
     def describe(self) -> dict:
-        return {"env": self.name, "env_id": self.env_id, "params": asdict(self.params),
-                "state_labels": list(STATE_LABELS)}
+        return {**super().describe(), "state_labels": list(STATE_LABELS)}
 
 
 class JointSwingPolicy:
