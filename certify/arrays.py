@@ -85,6 +85,24 @@ def _torch() -> ArrayNamespace:
     )
 
 
+def _python() -> ArrayNamespace:
+    """Plain Python floats (``math``): one state per call, where numpy's per-call overhead dominates."""
+    import math
+
+    return ArrayNamespace(
+        name="python",
+        sin=math.sin,
+        cos=math.cos,
+        tan=math.tan,
+        arctan=math.atan,
+        sqrt=math.sqrt,
+        abs=abs,
+        clip=lambda a, lo, hi: min(max(a, lo), hi),
+        unstack=list,
+        stack=list,
+    )
+
+
 def _interval() -> ArrayNamespace:
     from verifiers.intervals import interval_namespace  # lazy: verifiers depend on certify, not the reverse
 
@@ -95,12 +113,13 @@ _FACTORIES: dict[str, Callable[[], ArrayNamespace]] = {
     "numpy": _numpy,
     "casadi": _casadi,
     "torch": _torch,
+    "python": _python,
     "interval": _interval,
 }
 
 
 def namespace(name: str) -> ArrayNamespace:
-    """The namespace for ``name`` ("numpy", "casadi", "torch" or "interval": sound boxes), imported lazily."""
+    """The namespace for ``name`` ("numpy", "casadi", "torch", "python" floats or "interval": sound boxes)."""
     try:
         factory = _FACTORIES[name]
     except KeyError:

@@ -12,26 +12,14 @@ rounding difference would break is rejected, never returned.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import numpy as np
 
-from certify.arrays import NUMPY, ArrayNamespace
+from certify.arrays import NUMPY, namespace
 from certify.envs.base import EnvModel
 
-SCALAR = ArrayNamespace(
-    name="python",
-    sin=math.sin,
-    cos=math.cos,
-    tan=math.tan,
-    arctan=math.atan,
-    sqrt=math.sqrt,
-    abs=abs,
-    clip=lambda a, lo, hi: min(max(a, lo), hi),
-    unstack=list,
-    stack=list,
-)
+SCALAR = namespace("python")
 
 StepFn = Callable[[list, list], list]
 

@@ -78,6 +78,10 @@ def test_dynamics_agree_across_namespaces(parking):
     f = ca.Function("f", [xs, us], [parking.step(xs, us, namespace("casadi"))])
     got_c = np.stack([np.asarray(f(si, ai)).ravel() for si, ai in zip(s, a, strict=True)])
     np.testing.assert_allclose(got_c, want, rtol=0, atol=1e-12)
+    py = namespace("python")
+    got_p = np.array([parking.step([float(v) for v in si], [float(v) for v in ai], py)
+                      for si, ai in zip(s, a, strict=True)])
+    np.testing.assert_allclose(got_p, want, rtol=0, atol=1e-12)
 
 
 def test_bicycle_kinematics(parking):
