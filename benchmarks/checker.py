@@ -15,31 +15,26 @@ Then the training time to zero training violations (aim: MLP < 10 s, LSTM < 30 s
 on two cores), over ``--seeds`` seeds. Timings: best of ``--repeat`` interleaved runs,
 wall clock, torch intra-op threads as given by ``--threads``.
 
-    python benchmarks/checker.py [--sizes 1e5,1e6] [--repeat 3] [--seeds 3] [--threads 1]
-    python benchmarks/checker.py --quick        # 2e4 transitions, one repeat, one seed
+    python -m benchmarks.checker [--sizes 1e5,1e6] [--repeat 3] [--seeds 3] [--threads 1]
+    python -m benchmarks.checker --quick        # 2e4 transitions, one repeat, one seed
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
-# run as a script, this file's folder comes first on sys.path and its name would shadow the package
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+import numpy as np
+import torch
 
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-
-import certify  # noqa: E402
-from certify.certificates import train_certificate  # noqa: E402
-from certify.certificates.models import CHUNK  # noqa: E402
-from certify.certificates.networks import sequence_layouts  # noqa: E402
-from certify.policies import ParkingPathFollower  # noqa: E402
-from certify.rollout import rollout  # noqa: E402
-from certify.trajectories import TrajectorySet  # noqa: E402
-from verifiers.empirical import check  # noqa: E402
+import certify
+from certify.certificates import train_certificate
+from certify.certificates.models import CHUNK
+from certify.certificates.networks import sequence_layouts
+from certify.policies import ParkingPathFollower
+from certify.rollout import rollout
+from certify.trajectories import TrajectorySet
+from verifiers.empirical import check
 
 
 def tiled(base: TrajectorySet, n_transitions: int) -> TrajectorySet:

@@ -61,8 +61,8 @@ env; ``ompl``; ``ompl-joint`` for Reacher; replay-verified, executed in MuJoCo f
 Fetch) or ``scripted:NAME`` (the solving rollouts of a scripted policy, e.g.
 ``scripted:path-follower`` on Car-Parking).
 
-    python benchmarks/litmus.py [--env all] [--oracle casadi] [--seeds 3] [--episodes 2] [--json out.json]
-    python benchmarks/litmus.py --quick         # one seed, one test episode per task, two noise levels per env
+    python -m benchmarks.litmus [--env all] [--oracle casadi] [--seeds 3] [--episodes 2] [--json out.json]
+    python -m benchmarks.litmus --quick         # one seed, one test episode per task, two noise levels per env
 """
 
 from __future__ import annotations
@@ -70,29 +70,25 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-# run as a script, this file's folder comes first on sys.path and its name would shadow the package
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+import gymnasium as gym
+import numpy as np
+import torch
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-
-import certify  # noqa: E402
-from certify.certificates import train_certificate  # noqa: E402
-from certify.envs import env_names  # noqa: E402
-from certify.envs.base import EnvModel  # noqa: E402
-from certify.envs.mujoco_rollout import rollout_any  # noqa: E402
-from certify.policies import scripted_policy  # noqa: E402
-from certify.tasks import TaskFamily  # noqa: E402
-from certify.trajectories import Trajectory, TrajectorySet  # noqa: E402
-from planners.arm import execute  # noqa: E402
-from verifiers.empirical import check  # noqa: E402
+import certify
+from certify.certificates import train_certificate
+from certify.envs import env_names
+from certify.envs.base import EnvModel
+from certify.envs.mujoco_rollout import rollout_any
+from certify.policies import scripted_policy
+from certify.tasks import TaskFamily
+from certify.trajectories import Trajectory, TrajectorySet
+from planners.arm import execute
+from verifiers.empirical import check
 
 # --- per-environment recipe ----------------------------------------------------------------------
 

@@ -5,7 +5,7 @@ once per step on the whole batch vs. once per step per env). Prints environment
 steps per second of both and their ratio for 1, 64 and 1024 parallel episodes.
 Both run in this process, one after the other, so the ratio is what counts.
 
-    python benchmarks/rollout.py [--episodes 1,64,1024] [--loop-cap 64]
+    python -m benchmarks.rollout [--episodes 1,64,1024] [--loop-cap 64]
 """
 
 from __future__ import annotations

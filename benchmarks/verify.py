@@ -19,29 +19,25 @@ time its verification took, re-checked in float64 like the falsifier's witnesses
 regions each finds a violation in. Aim (issue 7): a verdict on every tube of radius 0.05
 within 60 s on two cores.
 
-    python benchmarks/verify.py [--tasks 5,10,15] [--radii 0.01,0.05,0.1] [--stride 5] [--timeout 30] [--split gradient]
-    python benchmarks/verify.py --quick       # task 5, stride 20, radii 0.01,0.05
+    python -m benchmarks.verify [--tasks 5,10,15] [--radii 0.01,0.05,0.1] [--stride 5] [--timeout 30] [--split gradient]
+    python -m benchmarks.verify --quick       # task 5, stride 20, radii 0.01,0.05
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+import numpy as np
+import torch
+from torch import nn
 
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from torch import nn  # noqa: E402
-
-import certify  # noqa: E402
-from certify.certificates import train_certificate  # noqa: E402
-from planners.registry import get_planner, plan_tasks  # noqa: E402
-from verifiers.box_conditions import FixedAction, NetworkPolicy, decrease, from_certificate  # noqa: E402
-from verifiers.region_runs import RunSettings, regions_from_spec, run_regions  # noqa: E402
-from verifiers.regions import SearchSettings  # noqa: E402
+import certify
+from certify.certificates import train_certificate
+from planners.registry import get_planner, plan_tasks
+from verifiers.box_conditions import FixedAction, NetworkPolicy, decrease, from_certificate
+from verifiers.region_runs import RunSettings, regions_from_spec, run_regions
+from verifiers.regions import SearchSettings
 
 
 def fit_mlp_agent(states: np.ndarray, actions: np.ndarray, seed: int, steps: int = 1500) -> nn.Sequential:

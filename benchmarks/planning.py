@@ -20,28 +20,23 @@ Planners per environment (``--planners`` overrides them for every env):
   MuJoCo's replay solves; Fetch has a single start state, so episodes differ only in
   the planner's seed).
 
-    python benchmarks/planners.py [--env parking|reacher|fetch|all] [--planners casadi,ompl] [--tasks 0-19]
+    python -m benchmarks.planning [--env parking|reacher|fetch|all] [--planners casadi,ompl] [--tasks 0-19]
                                   [--episodes 3] [--seed 0]
-    python benchmarks/planners.py --quick      # per env: tasks 0, first test, middle test, last; one start each
+    python -m benchmarks.planning --quick      # per env: tasks 0, first test, middle test, last; one start each
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib.util
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 
-# run as a script, this file's folder comes first on sys.path and its name would shadow the package
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-import certify  # noqa: E402
-from certify.envs import env_names  # noqa: E402
-from certify.tasks import TaskFamily, parse_task_range  # noqa: E402
-from planners import get_planner, plan_tasks  # noqa: E402
+import certify
+from certify.envs import env_names
+from certify.tasks import TaskFamily, parse_task_range
+from planners import get_planner, plan_tasks
 
 
 @dataclass(frozen=True)
