@@ -5,8 +5,9 @@
 and a braking-distance speed profile. It solves the default family's tasks
 without knowing the task index: it is a closed-loop controller of the state, so
 it generalizes to far starts by construction. ``RandomPolicy`` is the
-uninformed baseline. The Reacher and Fetch baselines live beside their
-environments and are registered here by name.
+uninformed baseline of every environment. The other baselines are named by
+the environments' specs (``EnvSpec.scripted``, ``certify.envs.registry``); the
+Reacher and Fetch ones live beside their environments.
 """
 
 from __future__ import annotations
@@ -14,6 +15,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from certify.envs.registry import load, lookup_spec, registry, spec_of
+from certify.errors import UnknownNameError
 
 
 @dataclass
@@ -80,41 +84,35 @@ class RandomPolicy:
         return self._rng.uniform(-1.0, 1.0, size=(n, self.action_dim))
 
 
-def _joint_swing(model, seed):
-    from certify.envs.reacher import JointSwingPolicy
-
-    return JointSwingPolicy(model)
-
-
-def _greedy_reach(model, seed):
-    from certify.envs.fetch import GreedyReachPolicy
-
-    return GreedyReachPolicy()
+def path_follower(model, seed: int = 0) -> ParkingPathFollower:
+    """The "path-follower" scripted baseline of Car-Parking (deterministic: ``seed`` is unused)."""
+    return ParkingPathFollower(model)
 
 
-# name -> (environments it is written for, or None for any; factory(model, seed))
-_SCRIPTED = {
-    "path-follower": (("parking",), lambda model, seed: ParkingPathFollower(model)),
-    "joint-swing": (("reacher",), _joint_swing),
-    "greedy": (("fetch",), _greedy_reach),
-    "random": (None, lambda model, seed: RandomPolicy(model.action_dim, seed)),
-}
+RANDOM = "random"
+"""The one scripted baseline of every environment; the others come from the environments' specs."""
 
 
 def scripted_names(env: str | None = None) -> list[str]:
-    """Scripted policies (for ``env`` only, if given)."""
-    return sorted(k for k, (envs, _) in _SCRIPTED.items() if env is None or envs is None or env in envs)
+    """Scripted policies (for ``env`` only, if given: its spec's baselines and "random")."""
+    if env is None:
+        specs = list(registry.values())
+    else:
+        spec = lookup_spec(env)
+        specs = [] if spec is None else [spec]
+    return sorted({RANDOM, *(name for spec in specs for name in spec.scripted)})
 
 
 def scripted_policy(name: str, model, seed: int = 0):
     """A scripted policy by name: "path-follower" (Car-Parking), "joint-swing" (Reacher: straight in
     joint space, hits the stacks in the high tasks), "greedy" (Fetch: straight at the goal) or "random"."""
-    from certify.errors import UnknownNameError
-
-    if name not in _SCRIPTED:
+    if name == RANDOM:
+        return RandomPolicy(model.action_dim, seed)
+    own = spec_of(model)
+    if own is not None and name in own.scripted:
+        return load(own.scripted[name])(model, seed)
+    envs = [spec.name for spec in registry.values() if name in spec.scripted]
+    if not envs:
         raise UnknownNameError(f"unknown scripted policy {name!r}; choose one of: {', '.join(scripted_names())}")
-    envs, factory = _SCRIPTED[name]
-    if envs is not None and model.name not in envs:
-        raise UnknownNameError(f"scripted policy {name!r} is written for {', '.join(envs)}, not {model.name!r}; "
-                               f"for {model.name} choose one of: {', '.join(scripted_names(model.name))}")
-    return factory(model, seed)
+    raise UnknownNameError(f"scripted policy {name!r} is written for {', '.join(envs)}, not {model.name!r}; "
+                           f"for {model.name} choose one of: {', '.join(scripted_names(model.name))}")

@@ -5,7 +5,7 @@
 ``PlanResult`` whose trajectory, if any, is the replayed one; ``plan_tasks``
 plans many (task, episode) pairs into a ``certify.TrajectorySet``. CasADi and
 OMPL are imported only when their planner is built. Environment-specific
-constraints live in adapters (``planners.adapter.register_adapter``).
+constraints live in adapters, named by the environments' specs (``EnvSpec.adapter``).
 """
 
 from planners.base import Planner, PlanResult, verify_plan

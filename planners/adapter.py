@@ -14,22 +14,21 @@ environment lives in a ``PlanningAdapter``:
 - ``certainly_valid``: a cheap sound pre-test that lets the sampling planner skip
   the exact (slower) ``model.violates`` call far from obstacles.
 
-A new environment (Reacher, Fetch) registers its adapter under its model's
-``name`` with ``register_adapter``; environments without one get
-``PlanningAdapter`` itself (no extra constraints, bounds from the task's goal and
-start distribution), which is enough for obstacle-free problems.
+An environment names its adapter in its spec (``EnvSpec.adapter``, a
+``"module:attr"`` string, ``certify.envs.registry``); environments without one
+get ``PlanningAdapter`` itself (no extra constraints, bounds from the task's goal
+and start distribution), which is enough for obstacle-free problems.
 """
 
 from __future__ import annotations
 
-import importlib
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from certify.envs.base import EnvModel
+from certify.envs.registry import load, spec_of
 from certify.tasks import BoxRegion, ReachTask
 
 
@@ -97,25 +96,10 @@ def goal_box(task: ReachTask) -> GoalBox:
                    tuple(goal.angular))
 
 
-# model name -> "module:factory" (imported lazily) or a factory
-_ADAPTERS: dict[str, str | Callable[[EnvModel], PlanningAdapter]] = {
-    "parking": "planners.parking_adapter:ParkingAdapter",
-    "reacher": "planners.arm:ReacherAdapter",
-    "fetch": "planners.arm:FetchAdapter",
-}
-
-
-def register_adapter(model_name: str, factory: str | Callable[[EnvModel], PlanningAdapter]) -> None:
-    """Register the planning adapter of the environment model named ``model_name``."""
-    _ADAPTERS[str(model_name)] = factory
-
-
 def adapter_for(model: EnvModel) -> PlanningAdapter:
-    """The registered adapter of ``model`` (by ``model.name``), else the generic ``PlanningAdapter``."""
-    factory = _ADAPTERS.get(getattr(model, "name", ""))
-    if factory is None:
+    """The adapter ``model``'s spec names (``EnvSpec.adapter``), else the generic ``PlanningAdapter``."""
+    spec = spec_of(model)
+    if spec is None or spec.adapter is None:
         return PlanningAdapter(model)
-    if isinstance(factory, str):
-        module, _, attr = factory.partition(":")
-        factory = getattr(importlib.import_module(module), attr)
-    return factory(model)
+    spec.check_extras()
+    return load(spec.adapter)(model)

@@ -9,8 +9,8 @@ positions for Fetch, whose gripper lags its mocap target), and returns the
 trajectory MuJoCo produced, only if it enters the task's goal within the horizon
 without a violation. The oracle trajectory is that replay.
 
-Adapters (register them with ``planners.adapter.register_adapter``; this module
-does so on import for "reacher" and "fetch"):
+Adapters and trackers (the Reacher and Fetch specs name them, ``EnvSpec.adapter`` and
+``EnvSpec.tracker`` in ``certify.envs``):
 
 - ``ReacherAdapter``: joint-angle workspace, conservative smooth collision
   constraints (each capsule link covered by discs of radius sqrt(r^2 + (s/2)^2)
@@ -35,9 +35,10 @@ import gymnasium as gym
 import numpy as np
 
 from certify.envs.base import EnvModel
+from certify.envs.registry import load, spec_of
 from certify.tasks import ReachTask
 from certify.trajectories import Trajectory
-from planners.adapter import PlanningAdapter, goal_box, register_adapter
+from planners.adapter import PlanningAdapter, goal_box
 from planners.base import Planner, PlanResult, SearchOutcome
 
 _PIN = 1e-9  # half-width of a coordinate the dynamics keeps constant
@@ -162,10 +163,6 @@ class FetchAdapter(PlanningAdapter):
         return {"adapter": type(self).__name__, "margin": self.margin}
 
 
-register_adapter("reacher", ReacherAdapter)
-register_adapter("fetch", FetchAdapter)
-
-
 # --- execution in the simulator ------------------------------------------------------------
 Tracker = Callable[[np.ndarray, np.ndarray, int, np.ndarray], np.ndarray]
 """(planned states, planned actions, step k, current simulator state) -> the action to apply at step k."""
@@ -190,10 +187,20 @@ class GripperTracker:
         return a
 
 
-_TRACKERS: dict[str, Callable[[EnvModel], Tracker]] = {
-    "reacher": lambda model: open_loop,
-    "fetch": lambda model: GripperTracker(max_displacement=model.params.max_displacement),
-}
+def open_loop_tracker(model: EnvModel) -> Tracker:
+    """The Reacher's tracker: its joints are position-driven, so plans run open loop."""
+    return open_loop
+
+
+def gripper_tracker(model: EnvModel) -> Tracker:
+    """Fetch's tracker: its gripper lags the mocap target, so the planned positions are tracked."""
+    return GripperTracker(max_displacement=model.params.max_displacement)
+
+
+def tracker_for(model: EnvModel) -> Tracker:
+    """The tracker ``model``'s spec names (``EnvSpec.tracker``), else open loop."""
+    spec = spec_of(model)
+    return open_loop if spec is None or spec.tracker is None else load(spec.tracker)(model)
 
 
 @dataclass(frozen=True)
@@ -239,28 +246,32 @@ def execute(env: gym.Env, model: EnvModel, start: np.ndarray, task: ReachTask, s
 
 
 class SimulatorPlanner(Planner):
-    """Plans on the kinematic model with ``inner`` ("casadi", "ompl", ...), keeps what MuJoCo's replay solves.
+    """Plans on the kinematic model with ``inner`` (a built planner), keeps what MuJoCo's replay solves.
+
+    By name: ``planners.get_planner("casadi", model, simulate=True)`` builds the inner planner and this.
 
     Args:
         model: a MuJoCo environment's model (``ReacherModel``, ``FetchModel``).
-        inner: the planner name (``planners.get_planner``) or a built planner.
-        tracker: how plans are executed (default per model: open loop for Reacher, gripper tracking for Fetch).
+        inner: the planner on the kinematic model.
+        tracker: how plans are executed (default: the spec's, ``tracker_for``: open loop for Reacher, gripper
+            tracking for Fetch).
         env: the simulator (default ``gymnasium.make(model.env_id)``, family parameters from the model).
-        settings: the inner planner's settings.
     """
 
-    def __init__(self, model: EnvModel, inner: str | Planner = "casadi", tracker: Tracker | None = None,
-                 env: gym.Env | None = None, **settings: Any):
-        self.inner = inner if isinstance(inner, Planner) else _inner_planner(inner, model, settings)
+    def __init__(self, model: EnvModel, inner: Planner, tracker: Tracker | None = None, env: gym.Env | None = None):
+        if not isinstance(inner, Planner):
+            raise TypeError(f"inner must be a built Planner (by name: planners.get_planner(name, model, "
+                            f"simulate=True)), got {inner!r}")
+        self.inner = inner
         super().__init__(model, self.inner.settings)
         self.name = f"{self.inner.name}+mujoco"
-        self.tracker = tracker or _TRACKERS[model.name](model)
+        self.tracker = tracker or tracker_for(model)
         self._env = env
 
     @property
     def env(self) -> gym.Env:
         if self._env is None:
-            params = getattr(self.model, "params", None)
+            params = self.model.params
             kwargs = {} if params is None else {k: v for k, v in vars(params).items()}
             self._env = gym.make(self.model.env_id, **kwargs).unwrapped
         return self._env
@@ -278,7 +289,8 @@ class SimulatorPlanner(Planner):
         ex = execute(self.env, self.model, start, task, planned.trajectory.states, planned.trajectory.actions,
                      self.tracker)
         info = {"inner": planned.info, "planned_steps": planned.steps, "executed_steps": ex.trajectory.n_transitions,
-                "max_deviation": _max_deviation(planned.trajectory.states, ex.trajectory.states)}
+                "max_deviation": _max_deviation(planned.trajectory.states, ex.trajectory.states,
+                                                self.model.position_dims)}
         if not ex.solved:
             return PlanResult(False, None, ex.reason, time.perf_counter() - t0, info)
         return PlanResult(True, ex.trajectory, "", time.perf_counter() - t0, info)
@@ -287,25 +299,7 @@ class SimulatorPlanner(Planner):
         raise NotImplementedError("SimulatorPlanner.plan runs the inner planner and the simulator")
 
 
-# planners of this package's arm modules that the shared registry (planners.registry) does not list
-_ARM_PLANNERS: dict[str, str] = {"ompl-joint": "planners.joint_space:JointSpacePlanner"}
-
-
-def _inner_planner(name: str, model: EnvModel, settings: dict) -> Planner:
-    """A planner by name: the arm planners here first, then ``planners.registry.get_planner``."""
-    import importlib
-
-    from planners.registry import get_planner
-
-    key = str(name).lower()
-    if key in _ARM_PLANNERS:
-        module, _, cls = _ARM_PLANNERS[key].partition(":")
-        return getattr(importlib.import_module(module), cls)(model, **settings)
-    return get_planner(key, model, simulate=False, **settings)
-
-
-def _max_deviation(planned: np.ndarray, executed: np.ndarray) -> float:
-    """Largest distance between planned and executed positions (first two/three coordinates), over common steps."""
+def _max_deviation(planned: np.ndarray, executed: np.ndarray, dims: int) -> float:
+    """Largest distance between planned and executed positions (the first ``dims`` coordinates), over common steps."""
     k = min(len(planned), len(executed))
-    dims = 3 if planned.shape[1] == 8 else 2
     return float(np.max(np.linalg.norm(planned[:k, :dims] - executed[:k, :dims], axis=1))) if k else 0.0

@@ -30,7 +30,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from certify.envs.base import EnvModel
-from certify.envs.reacher import inverse_kinematics, state_from_joints
 from certify.tasks import ReachTask
 from planners.adapter import PlanningAdapter, adapter_for, goal_box
 from planners.base import Candidate, Planner, SearchOutcome, make_settings
@@ -82,12 +81,13 @@ class JointSpacePlanner(Planner):
 
     def __init__(self, model: EnvModel, adapter: PlanningAdapter | None = None, **settings):
         super().__init__(model, make_settings(JointSpaceSettings, settings))
-        if getattr(model, "name", "") != "reacher":
-            raise TypeError(f"the joint-space planner plans the Reacher arm, not {getattr(model, 'name', model)!r}")
+        if not model.joint_space:
+            raise TypeError(f"the joint-space planner plans an arm in joint space (EnvModel.joint_space, e.g. the "
+                            f"Reacher), not {model.name!r}")
         self.adapter = adapter or adapter_for(model)
 
     def _valid_q(self, q: np.ndarray, n: float) -> np.ndarray:
-        states = state_from_joints(self.model.params, q[..., 0], q[..., 1], n)
+        states = self.model.from_joints(q[..., 0], q[..., 1], n)
         return self.model.clearance(states) >= self.settings.clearance
 
     def goal_configurations(self, start: np.ndarray, task: ReachTask, rng: np.random.Generator) -> np.ndarray:
@@ -96,7 +96,7 @@ class JointSpacePlanner(Planner):
         lo, hi = goal_box(task).bounds(start, shrink=st.goal_shrink)
         pts = rng.uniform(lo[:2], hi[:2], size=(st.goal_samples, 2))
         pts[0] = 0.5 * (lo[:2] + hi[:2])
-        q = np.concatenate([inverse_kinematics(self.model.params, pts, elbow) for elbow in (-1, 1)])
+        q = np.concatenate([self.model.inverse_kinematics(pts, elbow) for elbow in (-1, 1)])
         q_lo, q_hi = (b[2:4] for b in self.adapter.state_bounds(start, task))
         inside = np.all((q >= q_lo) & (q <= q_hi), axis=1)
         q = q[inside]

@@ -45,14 +45,16 @@ def get_planner(name: str, model: EnvModel, simulate: bool | None = None, **sett
     key = str(name).lower()
     if key not in _PLANNERS:
         raise UnknownNameError(f"unknown planner {name!r}; choose one of: {', '.join(planner_names())}")
+    module, _, cls = _PLANNERS[key].partition(":")
+    planner = getattr(importlib.import_module(module), cls)(model, **settings)
     if simulate is None:
-        simulate = bool(getattr(model, "needs_simulator", False))
+        simulate = model.needs_simulator
     if simulate:
+        # planners.arm knows no planner names (this module composes), so the two never import each other
         from planners.arm import SimulatorPlanner
 
-        return SimulatorPlanner(model, inner=key, **settings)
-    module, _, cls = _PLANNERS[key].partition(":")
-    return getattr(importlib.import_module(module), cls)(model, **settings)
+        return SimulatorPlanner(model, planner)
+    return planner
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ import certify  # noqa: E402
 from certify.tasks import start_states  # noqa: E402
 from planners.arm import SimulatorPlanner, execute, open_loop  # noqa: E402
 from planners.joint_space import time_parameterize  # noqa: E402
-from planners.registry import plan_tasks  # noqa: E402
+from planners.registry import get_planner, plan_tasks  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore")
 
@@ -31,7 +31,7 @@ def check_in_simulator(planner, model, trajectory, task):
 
 @pytest.mark.parametrize("inner", ["casadi", "ompl-joint"])
 def test_reacher_planners_solve_the_tasks_the_naive_swing_fails(reacher, inner):
-    planner = SimulatorPlanner(reacher, inner=inner)
+    planner = get_planner(inner, reacher, simulate=True)
     fam = reacher.family()
     for i in (0, 7, 9):
         task = fam.task(i)
@@ -44,7 +44,7 @@ def test_reacher_planners_solve_the_tasks_the_naive_swing_fails(reacher, inner):
 
 
 def test_plan_tasks_builds_an_oracle_set_of_simulator_replays(reacher):
-    planner = SimulatorPlanner(reacher, inner="ompl-joint")
+    planner = get_planner("ompl-joint", reacher, simulate=True)
     ts, results = plan_tasks(planner, reacher, [1, 8], episodes=2, seed=3)
     assert len(ts) == 4 and ts.solved.all() and ts.meta["planner"] == "ompl-joint+mujoco"
     starts = start_states(reacher.family(), [1, 8], 2, 3)
@@ -63,7 +63,7 @@ def test_fetch_plans_are_tracked_in_mujoco_and_open_loop_lag_is_rejected():
     pytest.importorskip("gymnasium_robotics")
     fetch = certify.make_model("fetch")
     fam = fetch.family()
-    planner = SimulatorPlanner(fetch, inner="casadi")
+    planner = get_planner("casadi", fetch)
     start = fam.task(0).init.sample(1, np.random.default_rng(0))[0]
     for i in (0, 9):
         res = planner.plan(start, fam.task(i), seed=i)
@@ -72,7 +72,7 @@ def test_fetch_plans_are_tracked_in_mujoco_and_open_loop_lag_is_rejected():
         np.testing.assert_allclose(traj.states[0, :3], start[:3], atol=1e-6)
         assert fam.task(i).goal.contains(traj.states[-1])
     # the gripper lags its mocap target: the kinematic plan executed open loop falls short and is not kept
-    lagging = SimulatorPlanner(fetch, inner="casadi", tracker=open_loop)
+    lagging = SimulatorPlanner(fetch, get_planner("casadi", fetch, simulate=False), tracker=open_loop)
     res = lagging.plan(start, fam.task(0), seed=0)
     assert not res.success and "does not reach the goal" in res.reason
 
@@ -86,7 +86,7 @@ def test_oracle_certificate_of_the_training_tasks_separates_oracle_from_naive_sw
     from verifiers.empirical import check
 
     fam = reacher.family()
-    planner = SimulatorPlanner(reacher, inner="casadi")
+    planner = get_planner("casadi", reacher, simulate=True)
     train, _ = plan_tasks(planner, reacher, fam.train_indices, episodes=1, seed=0)
     test, _ = plan_tasks(planner, reacher, fam.test_indices, episodes=1, seed=1)
     assert train.solved.all() and len(train) == 4 and test.solved.all() and len(test) == 6

@@ -12,10 +12,10 @@ import pytest
 from certify.arrays import NUMPY
 from certify.cli import main
 from certify.envs.base import EnvModel
+from certify.envs.registry import EnvSpec, registry
 from certify.errors import UnknownNameError
 from certify.tasks import BoxRegion, TaskFamily, UniformBox, start_states
 from certify.trajectories import TrajectorySet
-from planners import adapter as adapter_module
 from planners import get_planner, plan_tasks, planner_names, verify_plan
 from planners.adapter import PlanningAdapter, adapter_for
 from planners.base import Candidate, Planner, SearchOutcome
@@ -267,7 +267,8 @@ class _WallAdapter(PlanningAdapter):
 
 @pytest.mark.parametrize("name", ["casadi", "ompl"])
 def test_a_new_environment_plugs_in_through_an_adapter(name, monkeypatch):
-    monkeypatch.setitem(adapter_module._ADAPTERS, _PointMass.name, _WallAdapter)
+    monkeypatch.setitem(registry, _PointMass.name, EnvSpec(_PointMass.name, _PointMass.env_id, _PointMass,
+                                                           adapter=_WallAdapter))
     toy = _PointMass()
     assert isinstance(adapter_for(toy), _WallAdapter)
     planner = get_planner(name, toy, **({"time_limit": 30.0} if name == "ompl" else {}))

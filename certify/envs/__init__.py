@@ -1,47 +1,56 @@
-"""Environments: a registry of environment models by short name, and gymnasium registration.
+"""Environments: one ``EnvSpec`` per environment in one registry (``certify.envs.registry``), and gymnasium ids.
 
 ``make_model("parking")`` gives the model (dynamics, constraints, family) the
 rollouts, planners and verifiers use; ``gymnasium.make("certify/Parking-v0")``
-gives the simulator. Models are imported lazily, so that a MuJoCo environment's
-dependencies load only when it is asked for.
+gives the simulator. The specs below name everything by ``"module:attr"``, so
+that a MuJoCo environment's dependencies load only when it is asked for and
+this layer never imports ``planners``. A new environment is one module and one
+``register(EnvSpec(...))`` (docs/own-environment.md).
 """
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
-from certify.errors import UnknownNameError
+from certify.envs.base import EnvModel
+from certify.envs.registry import EnvSpec, MissingExtraError, env_spec, register, registry, spec_of
 
-# short name -> (module, factory, gymnasium id, gymnasium entry point)
-_ENVS: dict[str, tuple[str, str, str, str]] = {
-    "parking": ("certify.envs.parking", "make_model", "certify/Parking-v0", "certify.envs.parking:ParkingEnv"),
-    "reacher": ("certify.envs.reacher", "make_model", "certify/Reacher-v0", "certify.envs.reacher:ReacherEnv"),
-    "fetch": ("certify.envs.fetch", "make_model", "certify/FetchReach-v0", "certify.envs.fetch:FetchReachEnv"),
-}
+__all__ = ["EnvModel", "EnvSpec", "MissingExtraError", "env_names", "env_spec", "make_model", "register",
+           "register_envs", "registry", "spec_of"]
+
+register(EnvSpec(
+    name="parking", id="certify/Parking-v0", label="Car-Parking",
+    model="certify.envs.parking:make_model", entry_point="certify.envs.parking:ParkingEnv",
+    adapter="planners.parking_adapter:ParkingAdapter",
+    scripted={"path-follower": "certify.policies:path_follower"},
+    hold="certify.envs.parking:brake",
+))
+register(EnvSpec(
+    name="reacher", id="certify/Reacher-v0", label="Reacher tower destacking",
+    model="certify.envs.reacher:make_model", entry_point="certify.envs.reacher:ReacherEnv",
+    adapter="planners.arm:ReacherAdapter", tracker="planners.arm:open_loop_tracker",
+    scripted={"joint-swing": "certify.envs.reacher:joint_swing"},
+))
+register(EnvSpec(
+    name="fetch", id="certify/FetchReach-v0", label="Fetch Reach",
+    model="certify.envs.fetch:make_model", entry_point="certify.envs.fetch:FetchReachEnv",
+    adapter="planners.arm:FetchAdapter", tracker="planners.arm:gripper_tracker",
+    scripted={"greedy": "certify.envs.fetch:greedy_reach"},
+    requires=("gymnasium_robotics",), extra="robotics",
+))
 
 
 def env_names() -> list[str]:
-    return sorted(_ENVS)
+    """The registered short names."""
+    return sorted(registry)
 
 
-def make_model(name: str, **params: Any):
-    """The ``EnvModel`` registered as ``name`` (e.g. "parking"), with family parameters overridden by ``params``."""
-    key = str(name).lower()
-    if key not in _ENVS:
-        # also accept the gymnasium id
-        by_id = {v[2].lower(): k for k, v in _ENVS.items()}
-        key = by_id.get(key, key)
-    if key not in _ENVS:
-        raise UnknownNameError(f"unknown environment {name!r}; choose one of: {', '.join(env_names())}")
-    module, factory, _, _ = _ENVS[key]
-    return getattr(importlib.import_module(module), factory)(**params)
+def make_model(name: str, **params: Any) -> EnvModel:
+    """The ``EnvModel`` registered as ``name`` (short name or gymnasium id), family parameters from ``params``."""
+    return env_spec(name).make_model(**params)
 
 
 def register_envs() -> None:
-    """Register the gymnasium ids (idempotent); called on ``import certify``."""
-    import gymnasium as gym
-
-    for _, _, env_id, entry in _ENVS.values():
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry)
+    """Register every spec's gymnasium id (idempotent); called on ``import certify``."""
+    for spec in list(registry.values()):
+        register(spec)

@@ -47,6 +47,12 @@ class EnvModel(ABC):
         state_dim, action_dim: sizes of the state (what trajectories record) and the action.
         dt: seconds per step.
         action_low, action_high: the action box; ``step`` clips actions into it.
+        params: the frozen family parameters (a ``FamilyParams`` dataclass), or None.
+        needs_simulator: ``step`` only approximates the simulator (Fetch's lagging gripper): agents are rolled
+            out and plans replayed through ``gymnasium.make(env_id)``, never through ``step``.
+        position_dims: the leading state coordinates that are a position (how far an executed plan strays).
+        joint_space: the state holds the arm's joint angles at 2:4 and the model provides ``from_joints``,
+            ``inverse_kinematics``, ``clearance`` and ``clearance_of`` (what ``planners.joint_space`` plans in).
     """
 
     name: str
@@ -56,6 +62,10 @@ class EnvModel(ABC):
     dt: float
     action_low: np.ndarray
     action_high: np.ndarray
+    params: Any = None
+    needs_simulator: ClassVar[bool] = False
+    position_dims: ClassVar[int] = 2
+    joint_space: ClassVar[bool] = False
 
     @abstractmethod
     def step(self, state: Any, action: Any, xp: ArrayNamespace = NUMPY) -> Any:
@@ -76,9 +86,8 @@ class EnvModel(ABC):
     def describe(self) -> dict:
         """The constants that define the model and family, for file metadata."""
         out = {"env": self.name, "env_id": self.env_id}
-        params = getattr(self, "params", None)
-        if is_dataclass(params):
-            out["params"] = asdict(params)
+        if is_dataclass(self.params):
+            out["params"] = asdict(self.params)
         return out
 
     def clip_action(self, actions: np.ndarray) -> np.ndarray:

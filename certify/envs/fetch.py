@@ -74,15 +74,14 @@ STOCK_START = (1.34183340, 0.74910102, 0.53473344, 3.8463551e-4, 1.0388805e-5, 0
 def make_stock_env(**kwargs: Any) -> gym.Env:
     """The stock ``FetchReach-v4`` (unwrapped), registering gymnasium-robotics first."""
     from certify.envs.mujoco_support import import_mujoco
+    from certify.envs.registry import env_spec
 
+    env_spec("fetch").check_extras()  # the one-line MissingExtraError naming the robotics extra
     import_mujoco()
-    try:
-        # gymnasium-robotics 1.4.2 prints a notice about its Adroit envs to stderr on import; it does not
-        # concern Fetch and would break certify's one-line error contract, so it is swallowed here.
-        with contextlib.redirect_stderr(io.StringIO()):
-            import gymnasium_robotics
-    except ImportError as e:  # pragma: no cover - depends on the install
-        raise ImportError("certify/FetchReach-v0 needs gymnasium-robotics: pip install 'certify[robotics]'") from e
+    # gymnasium-robotics 1.4.2 prints a notice about its Adroit envs to stderr on import; it does not
+    # concern Fetch and would break certify's one-line error contract, so it is swallowed here.
+    with contextlib.redirect_stderr(io.StringIO()):
+        import gymnasium_robotics
     gym.register_envs(gymnasium_robotics)
     return gym.make(STOCK_ID, **kwargs).unwrapped
 
@@ -122,6 +121,7 @@ class FetchModel(EnvModel):
     needs_simulator = True
     """``step`` only approximates MuJoCo's lagging gripper: roll agents out through the simulator
     (``certify.envs.mujoco_rollout.rollout_any``), never through ``step``."""
+    position_dims = 3
 
     def __init__(self, params: FetchParams | None = None, **kwargs: Any):
         self.params = params if params is not None else FetchParams.from_kwargs(**kwargs)
@@ -212,6 +212,11 @@ class GreedyReachPolicy:
         out = np.zeros((len(delta), 4))
         out[:, :3] = np.clip(self.gain * delta / self.max_displacement, -1.0, 1.0)
         return out
+
+
+def greedy_reach(model: FetchModel, seed: int = 0) -> GreedyReachPolicy:
+    """The "greedy" scripted baseline (deterministic: ``seed`` is unused)."""
+    return GreedyReachPolicy()
 
 
 class FetchReachEnv(TaskEpisode, gym.Env):

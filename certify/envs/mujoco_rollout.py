@@ -146,7 +146,7 @@ def rollout_any(model: EnvModel, policy: Callable[..., np.ndarray], task_indices
 
     ``env_options`` (``make_env``, ``n_envs``, ``env_kwargs``) go to ``env_rollout`` only.
     """
-    if getattr(model, "needs_simulator", False):
+    if model.needs_simulator:
         return env_rollout(model, policy, task_indices, episodes=episodes, seed=seed, starts=starts, family=family,
                            meta=meta, progress=progress, **env_options)
     from certify.rollout import rollout

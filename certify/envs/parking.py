@@ -205,6 +205,12 @@ class ParkingModel(EnvModel):
             params=asdict(p),
         )
 
+def brake(model: ParkingModel, state: np.ndarray) -> np.ndarray:
+    """The hold action: decelerate towards standstill, steering straight."""
+    p = model.params
+    return np.array([np.clip(-state[3] / (p.accel_max * p.dt), -1.0, 1.0), 0.0])
+
+
 class ParkingEnv(TaskEpisode, gym.Env):
     """Gymnasium environment ``certify/Parking-v0`` for task ``task_index`` of the Car-Parking family.
 

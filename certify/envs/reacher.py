@@ -267,6 +267,7 @@ class ReacherModel(EnvModel):
     action_dim = 2
     needs_simulator = False
     """``step`` is what MuJoCo does (position-driven joints): batched rollouts over it are exact."""
+    joint_space = True
 
     def __init__(self, params: ReacherParams | None = None, **kwargs: Any):
         self.params = params if params is not None else ReacherParams.from_kwargs(**kwargs)
@@ -283,6 +284,15 @@ class ReacherModel(EnvModel):
         q2n = q2 + p.max_joint_step * xp.clip(a2, -1.0, 1.0)
         x, y = forward_kinematics(p, q1n, q2n, xp)
         return xp.stack([x, y, q1n, q2n, n])
+
+    # --- joint space (``EnvModel.joint_space``) ---------------------------------------------
+    def from_joints(self, q1, q2, n) -> np.ndarray:
+        """States (x, y, q1, q2, n) of joint angles, the fingertip from forward kinematics."""
+        return state_from_joints(self.params, q1, q2, n)
+
+    def inverse_kinematics(self, points: np.ndarray, elbow: int) -> np.ndarray:
+        """Joint angles (..., 2) that put the fingertip at ``points`` (..., 2), on the ``elbow`` branch."""
+        return inverse_kinematics(self.params, points, elbow)
 
     # --- constraints ---------------------------------------------------------------------
     def stack_boxes(self, n) -> tuple[np.ndarray, np.ndarray]:
@@ -425,6 +435,11 @@ class JointSwingPolicy:
         goal = np.stack([np.full_like(n, p.target_x), (n + 1) * p.box_height], axis=-1)
         d = wrap_angle(inverse_kinematics(p, goal, elbow=-1) - obs[:, 2:4])
         return np.clip(d / p.max_joint_step, -1.0, 1.0)
+
+
+def joint_swing(model: ReacherModel, seed: int = 0) -> JointSwingPolicy:
+    """The "joint-swing" scripted baseline (deterministic: ``seed`` is unused)."""
+    return JointSwingPolicy(model)
 
 
 # --- MuJoCo ----------------------------------------------------------------------------------
