@@ -6,7 +6,7 @@ and a braking-distance speed profile. It solves the default family's tasks
 without knowing the task index: it is a closed-loop controller of the state, so
 it generalizes to far starts by construction. ``RandomPolicy`` is the
 uninformed baseline of every environment. The other baselines are named by
-the environments' specs (``EnvSpec.scripted``, ``certify.envs.registry``); the
+the environments' specs (``EnvSpec.scripted``, ``certify.envs.spec``); the
 Reacher and Fetch ones live beside their environments.
 """
 
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from certify.envs.registry import load, lookup_spec, registry, spec_of
+from certify.envs.spec import load, lookup_spec, registry, spec_of
 from certify.errors import UnknownNameError
 
 

@@ -15,7 +15,7 @@ environment lives in a ``PlanningAdapter``:
   the exact (slower) ``model.violates`` call far from obstacles.
 
 An environment names its adapter in its spec (``EnvSpec.adapter``, a
-``"module:attr"`` string, ``certify.envs.registry``); environments without one
+``"module:attr"`` string, ``certify.envs.spec``); environments without one
 get ``PlanningAdapter`` itself (no extra constraints, bounds from the task's goal
 and start distribution), which is enough for obstacle-free problems.
 """
@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from certify.envs.base import EnvModel
-from certify.envs.registry import load, spec_of
+from certify.envs.spec import load, spec_of
 from certify.tasks import BoxRegion, ReachTask
 
 

@@ -35,7 +35,7 @@ import gymnasium as gym
 import numpy as np
 
 from certify.envs.base import EnvModel
-from certify.envs.registry import load, spec_of
+from certify.envs.spec import load, spec_of
 from certify.tasks import ReachTask
 from certify.trajectories import Trajectory
 from planners.adapter import PlanningAdapter, goal_box

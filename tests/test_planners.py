@@ -12,7 +12,7 @@ import pytest
 from certify.arrays import NUMPY
 from certify.cli import main
 from certify.envs.base import EnvModel
-from certify.envs.registry import EnvSpec, registry
+from certify.envs.spec import EnvSpec, registry
 from certify.errors import UnknownNameError
 from certify.tasks import BoxRegion, TaskFamily, UniformBox, start_states
 from certify.trajectories import TrajectorySet

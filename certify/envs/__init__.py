@@ -1,4 +1,4 @@
-"""Environments: one ``EnvSpec`` per environment in one registry (``certify.envs.registry``), and gymnasium ids.
+"""Environments: one ``EnvSpec`` per environment in one registry (``certify.envs.spec``), and gymnasium ids.
 
 ``make_model("parking")`` gives the model (dynamics, constraints, family) the
 rollouts, planners and verifiers use; ``gymnasium.make("certify/Parking-v0")``
@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 from certify.envs.base import EnvModel
-from certify.envs.registry import EnvSpec, MissingExtraError, env_spec, register, registry, spec_of
+from certify.envs.spec import EnvSpec, MissingExtraError, env_spec, register, registry, spec_of
 
 __all__ = ["EnvModel", "EnvSpec", "MissingExtraError", "env_names", "env_spec", "make_model", "register",
            "register_envs", "registry", "spec_of"]

@@ -74,7 +74,7 @@ STOCK_START = (1.34183340, 0.74910102, 0.53473344, 3.8463551e-4, 1.0388805e-5, 0
 def make_stock_env(**kwargs: Any) -> gym.Env:
     """The stock ``FetchReach-v4`` (unwrapped), registering gymnasium-robotics first."""
     from certify.envs.mujoco_support import import_mujoco
-    from certify.envs.registry import env_spec
+    from certify.envs.spec import env_spec
 
     env_spec("fetch").check_extras()  # the one-line MissingExtraError naming the robotics extra
     import_mujoco()
