@@ -111,7 +111,8 @@ class PointEnv(TaskEpisode, gym.Env):
         if "task_index" in options:
             self._set_task(options["task_index"])
         given = options.get("state")
-        self.state = np.asarray(given, float).copy() if given is not None else self.task.init.sample(1, self.np_random)[0]
+        start = given if given is not None else self.task.init.sample(1, self.np_random)[0]
+        self.state = np.array(start, float)
         self.t = 0
         return self.model.observe(self.state), self._info(False, False)
 
