@@ -68,7 +68,6 @@ Fetch) or ``scripted:NAME`` (the solving rollouts of a scripted policy, e.g.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import time
 from collections.abc import Callable
@@ -84,6 +83,7 @@ from certify.certificates import train_certificate
 from certify.envs import env_names
 from certify.envs.base import EnvModel
 from certify.envs.mujoco_rollout import rollout_any
+from certify.envs.spec import MissingExtraError, env_spec, load
 from certify.policies import scripted_policy
 from certify.tasks import TaskFamily
 from certify.trajectories import Trajectory, TrajectorySet
@@ -93,46 +93,29 @@ from verifiers.empirical import check
 # --- per-environment recipe ----------------------------------------------------------------------
 
 HoldAction = Callable[[EnvModel, np.ndarray], np.ndarray]
-"""(model, current state) -> the action a replay continues with once its own actions run out."""
-
-
-def brake(model: EnvModel, s: np.ndarray) -> np.ndarray:
-    """Car-Parking: decelerate towards standstill, steering straight."""
-    p = model.params
-    return np.array([np.clip(-s[3] / (p.accel_max * p.dt), -1.0, 1.0), 0.0])
-
-
-def stay(model: EnvModel, s: np.ndarray) -> np.ndarray:
-    """The arms (Reacher, Fetch): the zero action (joint increments / gripper displacement 0: stay put)."""
-    return np.zeros(model.action_dim)
+"""(model, current state) -> the action a replay continues with once its own actions run out (``EnvSpec.hold``)."""
 
 
 @dataclass(frozen=True)
 class EnvRecipe:
-    """How the parking recipe is instantiated on one environment.
+    """How the parking recipe is instantiated on one environment (the rest comes from its ``EnvSpec``:
+    label, hold action, required extras).
 
     Attributes:
-        label: the family's display name.
-        hold: the continuation of replays once their actions run out (see ``HoldAction``).
         noise: default perturbation levels (std of Gaussian noise on the normalized actions in [-1, 1]).
         quick_noise: the levels of ``--quick``.
-        scripted: the scripted baseline rolled out on the test tasks (``certify.policies``).
-        requires: a module the environment needs (skipped with a note where it is missing), or "".
+        scripted: the scripted baseline rolled out on the test tasks (one of the spec's ``scripted``).
     """
 
-    label: str
-    hold: HoldAction
     noise: str
     quick_noise: str
     scripted: str
-    requires: str = ""
 
 
 RECIPES: dict[str, EnvRecipe] = {
-    "parking": EnvRecipe("Car-Parking", brake, "0.005,0.01,0.02,0.05", "0.01,0.05", "path-follower"),
-    "reacher": EnvRecipe("Reacher tower destacking", stay, "0.02,0.05,0.1,0.2", "0.05,0.2", "joint-swing"),
-    "fetch": EnvRecipe("Fetch Reach", stay, "0.05,0.1,0.2,0.5", "0.1,0.5", "greedy",
-                       requires="gymnasium_robotics"),
+    "parking": EnvRecipe("0.005,0.01,0.02,0.05", "0.01,0.05", "path-follower"),
+    "reacher": EnvRecipe("0.02,0.05,0.1,0.2", "0.05,0.2", "joint-swing"),
+    "fetch": EnvRecipe("0.05,0.1,0.2,0.5", "0.1,0.5", "greedy"),
 }
 
 
@@ -241,7 +224,7 @@ def build_test_set(model: EnvModel, recipe: EnvRecipe, family: TaskFamily, oracl
     env = gym.make(model.env_id).unwrapped
     try:
         def replay(start: np.ndarray, actions: np.ndarray, i: int) -> Trajectory:
-            return replay_with_continuation(model, family, start, actions, i, recipe.hold, env)
+            return replay_with_continuation(model, family, start, actions, i, load(env_spec(model.name).hold), env)
 
         for sigma in noise:
             full, short = [], []
@@ -356,8 +339,11 @@ def table(header: list[str], rows: list[list[str]]) -> None:
 def run_env(env: str, args: argparse.Namespace) -> dict | None:
     """Build the test set of ``env``, train and evaluate every certificate kind, print the tables."""
     recipe = RECIPES[env]
-    if recipe.requires and importlib.util.find_spec(recipe.requires) is None:
-        print(f"{recipe.label}: skipped ({recipe.requires} is not installed)\n")
+    spec = env_spec(env)
+    try:
+        spec.check_extras()
+    except MissingExtraError as e:
+        print(f"{spec.label}: skipped ({e})\n")
         return None
     noise = [float(x) for x in (args.noise or (recipe.quick_noise if args.quick else recipe.noise)).split(",")]
     model = certify.make_model(env)
@@ -369,7 +355,7 @@ def run_env(env: str, args: argparse.Namespace) -> dict | None:
     tests = build_test_set(model, recipe, family, test_oracle, train, noise, args.episodes, args.seed + 2,
                            scripted_seed=args.seed + 1)
     built = time.perf_counter() - t0
-    print(f"{recipe.label} litmus (--env {env}); oracle {args.oracle}: {len(train)} training trajectories (tasks "
+    print(f"{spec.label} litmus (--env {env}); oracle {args.oracle}: {len(train)} training trajectories (tasks "
           f"{family.train_indices[0]}..{family.train_indices[-1]}), test set (tasks {family.test_indices[0]}.."
           f"{family.test_indices[-1]}) built in {built:.0f} s:")
     for kind, ts in tests.kinds.items():
@@ -401,7 +387,7 @@ def run_env(env: str, args: argparse.Namespace) -> dict | None:
 
         for kind, runs in losses.items():
             plot_training_loss(runs, plots / kind.replace(":", "-") / "training_loss",
-                               title=f"{recipe.label}, {kind}: training loss over {len(runs)} seeds")
+                               title=f"{spec.label}, {kind}: training loss over {len(runs)} seeds")
         print(f"\nwrote plots under {plots}")
     print()
     return {"noise": noise, "results": results}

@@ -28,13 +28,13 @@ Planners per environment (``--planners`` overrides them for every env):
 from __future__ import annotations
 
 import argparse
-import importlib.util
 from dataclasses import dataclass
 
 import numpy as np
 
 import certify
 from certify.envs import env_names
+from certify.envs.spec import MissingExtraError
 from certify.tasks import TaskFamily, parse_task_range
 from planners import get_planner, plan_tasks
 
@@ -43,26 +43,24 @@ from planners import get_planner, plan_tasks
 class EnvPlanners:
     """What this benchmark runs on one environment.
 
+    The label and the extras come from the environment's ``EnvSpec``.
+
     Attributes:
-        label: the family's display name.
         planners: default planner names.
         note: printed before the table (why a planner is left out), or "".
-        requires: a module the environment needs (skipped with a note where it is missing), or "".
     """
 
-    label: str
     planners: tuple[str, ...]
     note: str = ""
-    requires: str = ""
 
 
 ENVS: dict[str, EnvPlanners] = {
-    "parking": EnvPlanners("Car-Parking", ("casadi", "ompl")),
-    "reacher": EnvPlanners("Reacher tower destacking", ("casadi", "ompl-joint"),
+    "parking": EnvPlanners(("casadi", "ompl")),
+    "reacher": EnvPlanners(("casadi", "ompl-joint"),
                            note="the kinodynamic `ompl` RRT is left out (tens of seconds per Reacher plan, some "
                                 "unsolved within its 30 s; `--planners ompl` measures it); `ompl-joint` is "
                                 "RRTConnect in joint space"),
-    "fetch": EnvPlanners("Fetch Reach", ("casadi", "ompl"), requires="gymnasium_robotics",
+    "fetch": EnvPlanners(("casadi", "ompl"),
                          note="plans on the kinematic model, executed in MuJoCo; one fixed start state"),
 }
 
@@ -76,9 +74,11 @@ def quick_tasks(family: TaskFamily) -> list[int]:
 def benchmark_env(env: str, planners: list[str] | None, tasks_spec: str | None, episodes: int, seed: int,
                   quick: bool) -> None:
     """Plan the tasks of ``env`` with each planner and print the table."""
-    spec = ENVS[env]
-    if spec.requires and importlib.util.find_spec(spec.requires) is None:
-        print(f"{spec.label}: skipped ({spec.requires} is not installed)\n")
+    spec, env_spec = ENVS[env], certify.envs.env_spec(env)
+    try:
+        env_spec.check_extras()
+    except MissingExtraError as e:
+        print(f"{env_spec.label}: skipped ({e})\n")
         return
     model = certify.make_model(env)
     family = model.family()
@@ -89,7 +89,7 @@ def benchmark_env(env: str, planners: list[str] | None, tasks_spec: str | None, 
     else:
         tasks = list(range(family.n_tasks))
     listed = ",".join(map(str, tasks)) if len(tasks) <= 6 else f"{tasks[0]}..{tasks[-1]} ({len(tasks)})"
-    print(f"{spec.label} (--env {env}), tasks {listed}, {episodes} start(s) each, seed {seed}")
+    print(f"{env_spec.label} (--env {env}), tasks {listed}, {episodes} start(s) each, seed {seed}")
     names = planners or list(spec.planners)
     if spec.note and planners is None:
         print(f"  note: {spec.note}")
