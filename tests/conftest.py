@@ -1,5 +1,8 @@
 """Shared fixtures."""
 
+import os
+import tempfile
+
 import numpy as np
 import pytest
 
@@ -72,6 +75,14 @@ def stock_fetch_zip(tmp_path_factory):
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)
+
+
+def pytest_configure(config):
+    # the suite never writes into the user's real cache (~/.cache/certify): default certificates it trains
+    # go to a folder of this run (subprocesses inherit it); xdist workers share the controller's folder
+    if not os.environ.get("CERTIFY_TEST_CACHE"):
+        os.environ["CERTIFY_TEST_CACHE"] = tempfile.mkdtemp(prefix="certify-test-cache-")
+    os.environ["CERTIFY_CACHE"] = os.environ["CERTIFY_TEST_CACHE"]
 
 
 def pytest_addoption(parser):
