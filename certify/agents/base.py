@@ -14,6 +14,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -32,9 +33,19 @@ class AgentSpaceError(CertifyError, ValueError):
 
 
 class Agent(ABC):
-    """An agent certify can roll out on tasks of a family."""
+    """An agent certify can roll out on tasks of a family.
+
+    ``warnings``: what loading found doubtful but not wrong enough to refuse (one line each,
+    for the CLI to print; the library never prints). ``input_files()``: the files the agent
+    was loaded from, by role, for a report's provenance.
+    """
 
     name: str
+    warnings: tuple[str, ...] = ()
+
+    def input_files(self) -> dict[str, Path]:
+        """The files the agent was read from, by role (``agent``, ``vecnormalize``, ...); none by default."""
+        return {}
 
     @abstractmethod
     def describe(self) -> dict[str, Any]:
@@ -61,6 +72,8 @@ class PolicyAgent(Agent):
         info: further fields for ``describe`` (algorithm, sha256, deterministic, vecnormalize, ...).
         rng_context: called with the rollout seed; the rollout runs inside the context it returns
             (stochastic SB3 agents seed torch's generator there, without touching the caller's).
+        warnings: see ``Agent``; ``describe`` records them (key ``warnings``) when there are any.
+        files: what ``input_files`` returns.
     """
 
     name: str
@@ -69,9 +82,17 @@ class PolicyAgent(Agent):
     policy: Callable[..., np.ndarray]
     info: dict[str, Any] = field(default_factory=dict)
     rng_context: Callable[[int], AbstractContextManager] | None = None
+    warnings: tuple[str, ...] = ()
+    files: dict[str, Path] = field(default_factory=dict)
 
     def describe(self) -> dict[str, Any]:
-        return {"name": self.name, "spec": self.spec, "kind": self.kind, **self.info}
+        out = {"name": self.name, "spec": self.spec, "kind": self.kind, **self.info}
+        if self.warnings:
+            out["warnings"] = list(self.warnings)
+        return out
+
+    def input_files(self) -> dict[str, Path]:
+        return dict(self.files)
 
     def rollout(self, model: EnvModel, task_indices: Sequence[int], episodes: int = 1, seed: int = 0,
                 starts: np.ndarray | None = None, progress: Progress | None = None) -> TrajectorySet:
@@ -113,6 +134,13 @@ def _fits(agent_space: spaces.Space, env_space: spaces.Space, bounds: bool) -> b
     return agent_space == env_space
 
 
+def spaces_fit(model: EnvModel, agent_obs: spaces.Space, agent_act: spaces.Space,
+               env_obs: spaces.Space | None = None) -> bool:
+    """Whether the agent's spaces fit the env's, by ``check_spaces``'s rules (which raises where this is False)."""
+    env_obs = env_obs if env_obs is not None else model.observation_space()
+    return _fits(agent_obs, env_obs, bounds=False) and _fits(agent_act, env_action_space(model), bounds=True)
+
+
 def check_spaces(spec: str, model: EnvModel, agent_obs: spaces.Space, agent_act: spaces.Space,
                  env_obs: spaces.Space | None = None, note: str = "") -> None:
     """Raise ``AgentSpaceError`` (one line showing both pairs of spaces) unless the agent fits the env.
@@ -125,7 +153,7 @@ def check_spaces(spec: str, model: EnvModel, agent_obs: spaces.Space, agent_act:
     """
     env_obs = env_obs if env_obs is not None else model.observation_space()
     env_act = env_action_space(model)
-    if _fits(agent_obs, env_obs, bounds=False) and _fits(agent_act, env_act, bounds=True):
+    if spaces_fit(model, agent_obs, agent_act, env_obs):
         return
     raise AgentSpaceError(
         f"agent {spec} does not fit environment {model.name}: agent observation space {agent_obs}, "

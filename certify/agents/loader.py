@@ -16,8 +16,12 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from certify.agents.base import Agent, PolicyAgent, check_spaces
+from certify.agents.rlzoo import ZooParams, env_folder_name, run_params
 from certify.agents.sb3 import AgentLoadError, load_safe, load_trusted, observation_transform, read_zip
 from certify.agents.vecnormalize import find_vecnormalize, read_vecnormalize, trusted_vecnormalize
 from certify.envs.base import EnvModel
@@ -34,14 +38,40 @@ def seeded_torch(seed: int) -> Iterator[None]:
         yield
 
 
+def _normalization_evidence(z_data: dict, params: ZooParams | None) -> str | None:
+    """Why the agent looks trained on normalized observations (None if nothing says so)."""
+    if params is not None and params.normalize:
+        return f"rl-zoo's {params.folder / 'config.yml'} says normalize"
+    # SB3 keeps the un-normalized observation only when training ran under VecNormalize
+    if z_data.get("_last_original_obs") not in (None, "None"):
+        return "its data records un-normalized observations (_last_original_obs), as SB3 does under VecNormalize"
+    return None
+
+
+def _unbounded_observations(agent_obs: Any, env_obs: Any) -> bool:
+    """An agent Box with no finite bound against an env Box with some: an observation wrapper changed the space."""
+    from gymnasium import spaces
+
+    return isinstance(agent_obs, spaces.Box) and isinstance(env_obs, spaces.Box) and \
+        not np.isfinite(agent_obs.low).any() and not np.isfinite(agent_obs.high).any() and \
+        (np.isfinite(env_obs.low).any() or np.isfinite(env_obs.high).any())
+
+
 def load_sb3_agent(spec: str, model: EnvModel, trust: bool = False, deterministic: bool = True,
                    algo: str | None = None) -> PolicyAgent:
-    """An SB3 zip as an agent (see ``certify.agents.sb3``); its spaces are checked against the env's."""
+    """An SB3 zip as an agent (see ``certify.agents.sb3``); its spaces are checked against the env's.
+
+    Normalization statistics are looked for with ``find_vecnormalize(path, model.env_id)``.
+    Warnings (``agent.warnings``): the agent looks normalized (rl-zoo's config.yml, or the
+    zip's data) but no vecnormalize.pkl was found; or its observation space is unbounded
+    where the env's is bounded (trained under an observation wrapper such as gymnasium's
+    ``NormalizeObservation``, whose statistics no SB3 zip holds).
+    """
     path = Path(spec)
-    z = read_zip(path)
+    z = read_zip(path, weights=not trust)  # trusted: SB3 reads policy.pth itself (it may hold pickles)
     transform = observation_transform(z.certify, path)
     if trust:
-        algorithm, policy = load_trusted(path, algo)
+        algorithm, policy = load_trusted(path, algo, env_id=model.env_id, data=z.data)
     else:
         algorithm, policy = load_safe(z)
         if algo is not None and algo.lower() != algorithm.name.lower():
@@ -50,14 +80,28 @@ def load_sb3_agent(spec: str, model: EnvModel, trust: bool = False, deterministi
     expected = transform.space(env_obs) if transform is not None else env_obs
     check_spaces(spec, model, policy.observation_space, policy.action_space, expected,
                  note=" (after the agent's stored observation transform)" if transform is not None else "")
-    vec_path = find_vecnormalize(path)
+    vec_path = find_vecnormalize(path, model.env_id)
     normalizer = None
     if vec_path is not None:
         normalizer = (trusted_vecnormalize if trust else read_vecnormalize)(vec_path)
         if normalizer.mean.shape != policy.observation_space.shape:
             raise AgentLoadError(f"{vec_path}: statistics of shape {normalizer.mean.shape} do not fit the agent's "
                                  f"observations of shape {policy.observation_space.shape}")
+    warnings: list[str] = []
+    params = run_params(path, model.env_id)
+    evidence = _normalization_evidence(z.data, params) if normalizer is None else None
+    if evidence is not None:
+        looked = [path.parent / "vecnormalize.pkl", path.parent / env_folder_name(model.env_id) / "vecnormalize.pkl"]
+        warnings.append(f"agent {path.name} looks trained on normalized observations ({evidence}), but no "
+                        f"vecnormalize.pkl was found ({', '.join(str(p) for p in looked)}): it is checked on "
+                        f"raw observations")
+    if normalizer is None and transform is None and _unbounded_observations(policy.observation_space, expected):
+        warnings.append(f"agent {path.name} has an unbounded observation space where {model.name}'s is bounded: "
+                        f"it was probably trained under an observation wrapper (e.g. gymnasium's "
+                        f"NormalizeObservation) whose statistics the zip does not hold; it is checked as the bare "
+                        f"network on raw observations (save the statistics as SB3 VecNormalize instead)")
     policy.transform, policy.normalizer, policy.deterministic = transform, normalizer, bool(deterministic)
+    files = {"agent": path} if vec_path is None else {"agent": path, "vecnormalize": vec_path}
     info = {
         "algorithm": algorithm.name,
         "path": str(path),
@@ -69,8 +113,10 @@ def load_sb3_agent(spec: str, model: EnvModel, trust: bool = False, deterministi
         "observation_transform": None if transform is None else transform.to_json(),
         "training": (z.certify or {}).get("training"),
     }
+    if params is not None and params.env_id is not None:
+        info["rl_zoo"] = {"folder": str(params.folder), "env_id": params.env_id, "algo": params.algo}
     return PolicyAgent(name=path.stem, spec=spec, kind="sb3", policy=policy, info=info,
-                       rng_context=None if deterministic else seeded_torch)
+                       rng_context=None if deterministic else seeded_torch, warnings=tuple(warnings), files=files)
 
 
 def load_callable_agent(spec: str, model: EnvModel, trust: bool = False, deterministic: bool = True,
@@ -82,7 +128,9 @@ def load_callable_agent(spec: str, model: EnvModel, trust: bool = False, determi
     info = {"algorithm": getattr(obj, "__qualname__", type(obj).__name__), "path": str(source) if source else None,
             "sha256": sha256_file(source) if source is not None and source.is_file() else None,
             "deterministic": None, "vecnormalize": None}
-    return PolicyAgent(name=spec.rpartition(":")[2], spec=spec, kind="callable", policy=policy, info=info)
+    files = {"agent": source} if source is not None and source.is_file() else {}
+    return PolicyAgent(name=spec.rpartition(":")[2], spec=spec, kind="callable", policy=policy, info=info,
+                       files=files)
 
 
 def load_scripted_agent(spec: str, model: EnvModel, trust: bool = False, deterministic: bool = True,

@@ -21,9 +21,10 @@ a pickle) is refused with a message naming ``--trust-agent``, which loads with
 plain ``ALGO.load``. Predictions go through the policy's own ``predict`` (what
 ``ALGO.predict`` calls), deterministic unless asked otherwise, so they equal SB3's.
 
-Discrete-action DQN and QR-DQN are not registered: their ``ALGO.predict`` adds
-epsilon-greedy exploration outside the policy, which a rebuilt policy would not
-reproduce for stochastic predictions. Recurrent (``RecurrentPPO``, whose state
+Discrete-action DQN and QR-DQN are refused as such (``unsupported_policy``): certify's
+task families have continuous actions (and their ``ALGO.predict`` adds epsilon-greedy
+exploration outside the policy, which a rebuilt policy would not reproduce). CNN
+policies are refused as such too (the families observe vectors). Recurrent (``RecurrentPPO``, whose state
 certify's batch rollout does not carry; refused with or without trust), CNN and
 multi-input policies are not MLP policies of a registered algorithm: the safe path
 refuses them.
@@ -49,7 +50,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from certify.agents.errors import TRUST_HINT, AgentLoadError
+from certify.agents.errors import TRUST_HINT, AgentLoadError, one_line
 from certify.agents.observations import CERTIFY_MEMBER, ObservationTransform
 from certify.agents.vecnormalize import ObservationNormalizer
 from certify.errors import CertifyError
@@ -127,8 +128,12 @@ class SB3Zip:
     members: list[str] = field(default_factory=list)
 
 
-def read_zip(path: str | Path) -> SB3Zip:
-    """Read ``data`` (JSON), ``policy.pth`` (weights only), the SB3 version and ``certify.json``."""
+def read_zip(path: str | Path, weights: bool = True) -> SB3Zip:
+    """Read ``data`` (JSON), ``policy.pth`` (weights only), the SB3 version and ``certify.json``.
+
+    ``weights=False`` leaves ``policy.pth`` unread (``policy_state`` is empty): for trusted
+    loading, where SB3 reads it, and for looking at the spaces only.
+    """
     import torch
 
     path = Path(path)
@@ -156,10 +161,9 @@ def read_zip(path: str | Path) -> SB3Zip:
     if not isinstance(data, dict):
         raise AgentLoadError(f"{path}: member 'data' is not a JSON object")
     try:
-        state = torch.load(io.BytesIO(raw_policy), map_location="cpu", weights_only=True)
+        state = torch.load(io.BytesIO(raw_policy), map_location="cpu", weights_only=True) if weights else {}
     except Exception as e:  # weights-only unpickler refusals, truncated files
-        msg = " ".join(str(e).split())[:200]
-        raise AgentLoadError(f"{path}: policy.pth is not a plain state dict ({type(e).__name__}: {msg}); "
+        raise AgentLoadError(f"{path}: policy.pth is not a plain state dict ({_weights_refusal(e)}); "
                              f"{TRUST_HINT}") from None
     if not isinstance(state, dict):
         raise AgentLoadError(f"{path}: policy.pth does not hold a state dict")
@@ -171,6 +175,13 @@ def read_zip(path: str | Path) -> SB3Zip:
             raise AgentLoadError(f"{path}: member {CERTIFY_MEMBER!r} is not JSON ({e})") from None
     return SB3Zip(path=path, data=data, policy_state=state, sb3_version=version, certify=certify_doc,
                   members=members)
+
+
+def _weights_refusal(e: Exception) -> str:
+    """The cause in torch's weights-only refusal (its full text is a multi-line advice with terminal codes)."""
+    text = one_line(str(e), 10_000)
+    m = re.search(r"WeightsUnpickler error: (.*?)(?:\. |$)", text)
+    return one_line(m.group(1), 160) if m else f"{type(e).__name__}: {one_line(text, 160)}"
 
 
 def observation_transform(doc: dict | None, path: Path) -> ObservationTransform | None:
@@ -217,10 +228,31 @@ def identify(data: dict, path: Path) -> tuple[AlgorithmSpec, type]:
                 continue
             return spec, cls
     shown = f"{module}.{qualname}" if qualname else f"a class of {module}"
-    if module == "sb3_contrib.common.recurrent.policies":
-        raise AgentLoadError(f"{path}: policy class {shown}: recurrent policies are not supported (certify's "
-                             f"rollouts carry no recurrent state)")
+    reason = unsupported_policy(module, qualname or "")
+    if reason is not None:
+        raise AgentLoadError(f"{path}: policy class {shown}: {reason}")
     raise AgentLoadError(f"{path}: policy class {shown} is not an MLP policy of a known SB3 algorithm; {TRUST_HINT}")
+
+
+_DISCRETE = {"stable_baselines3.dqn.policies": "DQN", "sb3_contrib.qrdqn.policies": "QR-DQN"}
+DISCRETE_ALGORITHMS = {"dqn": "DQN", "qrdqn": "QR-DQN"}
+
+
+def discrete_reason(name: str) -> str:
+    return (f"{name} is a discrete-action algorithm, not supported: certify's task families have continuous "
+            f"(Box) actions")
+
+
+def unsupported_policy(module: str, qualname: str) -> str | None:
+    """Why a policy class (module, qualified name) cannot be evaluated at all, with or without trust; else None."""
+    if module == "sb3_contrib.common.recurrent.policies" or "Recurrent" in qualname or "Lstm" in qualname:
+        return "recurrent policies are not supported (certify's rollouts carry no recurrent state)"
+    if module in _DISCRETE:
+        return discrete_reason(_DISCRETE[module])
+    if "Cnn" in qualname:
+        return ("CNN policies are not supported: certify's task families observe state vectors (or Dicts of "
+                "them), not images")
+    return None
 
 
 def _parse_array(text: Any, shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray | None:
@@ -367,7 +399,7 @@ def rebuild_policy(z: SB3Zip) -> tuple[AlgorithmSpec, Any]:
     try:
         policy.load_state_dict(z.policy_state, strict=True)
     except (RuntimeError, KeyError, TypeError) as e:
-        msg = " ".join(str(e).split())[:300]
+        msg = one_line(str(e), 300)
         raise AgentLoadError(f"{z.path}: policy.pth does not fit the {spec.name} policy rebuilt from data "
                              f"({msg}); {TRUST_HINT}") from None
     policy.set_training_mode(False)
@@ -419,25 +451,45 @@ def load_safe(z: SB3Zip) -> tuple[AlgorithmSpec, SB3Policy]:
                            action_space=policy.action_space)
 
 
-def load_trusted(path: Path, algo: str | None) -> tuple[AlgorithmSpec, SB3Policy]:
-    """Plain ``ALGO.load`` (unpickles the zip's serialized values: only with --trust-agent)."""
+def is_her(data: dict) -> bool:
+    """Whether a zip's JSON ``data`` records SB3's ``HerReplayBuffer`` (whose ``ALGO.load`` needs an env)."""
+    entry = data.get("replay_buffer_class")
+    text = json.dumps(entry) if isinstance(entry, dict) else str(entry)
+    return "HerReplayBuffer" in text or "her_replay_buffer" in text
+
+
+def load_trusted(path: Path, algo: str | None, env_id: str | None = None,
+                 data: dict | None = None) -> tuple[AlgorithmSpec, SB3Policy]:
+    """Plain ``ALGO.load`` (unpickles the zip's serialized values: only with --trust-agent).
+
+    A HER zip (``data`` records ``HerReplayBuffer``) is loaded with ``env=gymnasium.make(env_id)``:
+    SB3 builds the replay buffer at load time and asserts without an env.
+    """
     from stable_baselines3.common.save_util import load_from_zip_file
 
     if algo is not None:
+        if algo.lower() in DISCRETE_ALGORITHMS:
+            raise AgentLoadError(f"{path}: {discrete_reason(DISCRETE_ALGORITHMS[algo.lower()])}")
         spec = ALGORITHMS.get(algo.lower())
         if spec is None:
             raise AgentLoadError(f"unknown SB3 algorithm {algo!r}; known: "
                                  f"{', '.join(s.name for s in ALGORITHMS.values())}")
     else:
         try:
-            data, _, _ = load_from_zip_file(path, device="cpu", load_data=True)
+            loaded, _, _ = load_from_zip_file(path, device="cpu", load_data=True)
         except Exception as e:
-            raise AgentLoadError(f"{path}: plain SB3 loading failed ({type(e).__name__}: {e})") from None
-        spec = _algorithm_of_class(data.get("policy_class"), data, path)
+            raise AgentLoadError(f"{path}: plain SB3 loading failed ({type(e).__name__}: {one_line(str(e))})") \
+                from None
+        spec = _algorithm_of_class(loaded.get("policy_class"), loaded, path)
+    env = None
+    if data is not None and is_her(data) and env_id is not None:
+        import gymnasium as gym
+
+        env = gym.make(env_id)
     try:
-        model = _import(spec.target).load(path, device="cpu")
+        model = _import(spec.target).load(path, env=env, device="cpu")
     except Exception as e:
-        raise AgentLoadError(f"{path}: {spec.name}.load failed ({type(e).__name__}: {e})") from None
+        raise AgentLoadError(f"{path}: {spec.name}.load failed ({type(e).__name__}: {one_line(str(e))})") from None
     return spec, SB3Policy(predict=model.predict, observation_space=model.observation_space,
                            action_space=model.action_space)
 
@@ -451,6 +503,10 @@ def _algorithm_of_class(policy_class: Any, data: dict, path: Path) -> AlgorithmS
                                                                                  RecurrentActorCriticPolicy):
         raise AgentLoadError(f"{path}: recurrent policies are not supported (certify's rollouts carry no "
                              f"recurrent state)")
+    if isinstance(policy_class, type):
+        reason = unsupported_policy(policy_class.__module__, policy_class.__qualname__)
+        if reason is not None:
+            raise AgentLoadError(f"{path}: policy class {policy_class.__qualname__}: {reason}")
     for spec in ALGORITHMS.values():
         try:
             algo = _import(spec.target)

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from certify.agents.errors import AgentLoadError
+from certify.agents.errors import AgentLoadError, one_line
 
 
 class VecNormalizeError(AgentLoadError):
@@ -140,9 +140,17 @@ def read_vecnormalize(path: str | Path) -> ObservationNormalizer:
 
 
 def trusted_vecnormalize(path: str | Path) -> ObservationNormalizer:
-    """Plain ``pickle.load`` (runs whatever the file holds: only for --trust-agent)."""
-    with open(path, "rb") as f:
-        obj = pickle.load(f)  # noqa: S301 - the user asked for trust
+    """Plain ``pickle.load`` (runs whatever the file holds: only for --trust-agent); refuses anything but VecNormalize."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    try:
+        with open(path, "rb") as f:
+            obj = pickle.load(f)  # noqa: S301 - the user asked for trust
+    except Exception as e:  # unreadable, truncated, or its code raised
+        raise VecNormalizeError(f"{path}: not a readable vecnormalize.pkl ({type(e).__name__}: "
+                                f"{one_line(str(e), 120)})") from None
+    if not isinstance(obj, VecNormalize):
+        raise VecNormalizeError(f"{path}: holds a {type(obj).__name__}, not a VecNormalize object")
     return _normalizer_from_state(vars(obj), str(path))
 
 
@@ -164,20 +172,20 @@ def _normalizer_from_state(state: dict, path: str) -> ObservationNormalizer:
                                  path=path, norm_reward=bool(state.get("norm_reward", False)))
 
 
-def find_vecnormalize(zip_path: str | Path) -> Path | None:
+def find_vecnormalize(zip_path: str | Path, env_id: str | None = None) -> Path | None:
     """The ``vecnormalize.pkl`` that belongs to an agent zip, if any.
 
-    Looked for, in order: next to the zip; in rl-zoo's ``{env}/`` folder beside it,
-    where ``{env}`` is the zip's stem (``Pendulum-v1.zip`` -> ``Pendulum-v1/``) or the
-    run folder's name without its ``_N`` suffix (``Pendulum-v1_1/best_model.zip``).
+    Looked for, in order: next to the zip; in rl-zoo's ``ENV/`` folder beside it
+    (``certify.agents.rlzoo.run_params``): named after ``env_id`` with ``/`` replaced by
+    ``-`` (as rl-zoo's ``enjoy`` finds it, whatever the run folder is called), after the
+    zip's stem (``Pendulum-v1.zip`` -> ``Pendulum-v1/``), after the run folder without its
+    ``_N`` suffix, or the one sub-folder holding rl-zoo's ``args.yml``/``config.yml``.
     """
-    import re
+    from certify.agents.rlzoo import run_params
 
     zip_path = Path(zip_path)
-    folder = zip_path.parent
-    candidates = [folder / "vecnormalize.pkl", folder / zip_path.stem / "vecnormalize.pkl",
-                  folder / re.sub(r"_\d+$", "", folder.name) / "vecnormalize.pkl"]
-    for c in candidates:
-        if c.is_file():
-            return c
-    return None
+    beside = zip_path.parent / "vecnormalize.pkl"
+    if beside.is_file():
+        return beside
+    params = run_params(zip_path, env_id)
+    return params.vecnormalize if params is not None else None

@@ -1,0 +1,92 @@
+"""Which registered environment an agent zip is for, told from the zip alone (``check --agent a.zip`` without --env).
+
+``infer_env`` answers, in order: the env id rl-zoo recorded for the run (``args.yml``
+in the run's ``ENV/`` folder, ``certify.agents.rlzoo.run_params``) when it is a
+registered environment; else the one registered environment whose observation and
+action spaces the agent's fit (``certify.agents.base.spaces_fit``, the rules a load
+checks, after the agent's stored observation transform). Nothing is unpickled: the
+spaces come from the zip's JSON ``data``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from certify.agents.base import spaces_fit
+from certify.agents.errors import AgentLoadError, EnvInferenceError
+from certify.agents.rlzoo import run_params
+from certify.agents.sb3 import observation_transform, read_zip, rebuild_space
+from certify.errors import CertifyError
+
+
+@dataclass(frozen=True)
+class EnvInference:
+    """The environment an agent is for, and how that was told.
+
+    Attributes:
+        env: the registered short name (``make_model(env)``).
+        source: "rl-zoo" (the run's recorded env id) or "spaces" (the one env whose spaces fit).
+        detail: the recorded env id, or the environments that were tried.
+    """
+
+    env: str
+    source: str
+    detail: str
+
+
+def _registered_name(env_id: str) -> str | None:
+    from certify.envs import env_names, make_model
+
+    for name in env_names():
+        try:
+            if make_model(name).env_id.lower() == env_id.lower() or name == env_id.lower():
+                return name
+        except (ImportError, CertifyError):
+            continue
+    return None
+
+
+def infer_env(agent: str | Path) -> EnvInference:
+    """The registered environment the SB3 zip ``agent`` is for (see the module docstring).
+
+    Raises:
+        AgentLoadError: the zip cannot be read.
+        EnvInferenceError: its spaces cannot be read, or fit no registered environment, or several
+            (the message names them and asks for --env).
+    """
+    from certify.envs import env_names, make_model
+
+    path = Path(agent)
+    params = run_params(path) if path.is_file() else None
+    if params is not None and params.env_id:
+        name = _registered_name(params.env_id)
+        if name is not None:
+            return EnvInference(env=name, source="rl-zoo", detail=params.env_id)
+    z = read_zip(path, weights=False)
+    try:
+        obs = rebuild_space(z.data.get("observation_space"), "observation_space", path)
+        act = rebuild_space(z.data.get("action_space"), "action_space", path)
+        transform = observation_transform(z.certify, path)
+    except AgentLoadError as e:
+        raise EnvInferenceError(f"cannot tell which environment {path.name} is for ({e}); pass --env") from None
+    fitting, tried = [], []
+    for name in env_names():
+        try:
+            model = make_model(name)
+            env_obs = model.observation_space()
+            expected = transform.space(env_obs) if transform is not None else env_obs
+        except (ImportError, CertifyError):  # an env whose extra is missing (Fetch without gymnasium-robotics)
+            continue
+        tried.append(name)
+        if spaces_fit(model, obs, act, expected):
+            fitting.append(name)
+    recorded = f" (its rl-zoo run recorded {params.env_id}, not a registered environment)" \
+        if params is not None and params.env_id else ""
+    if len(fitting) == 1:
+        return EnvInference(env=fitting[0], source="spaces", detail=", ".join(tried))
+    if not fitting:
+        raise EnvInferenceError(f"{path.name} fits none of the environments {', '.join(tried)}{recorded} "
+                                f"(agent observation space {obs}, action space {act}); pass --env")
+    raise EnvInferenceError(f"{path.name} fits several environments ({', '.join(fitting)}){recorded}: "
+                            f"pass --env one of them")

@@ -1,0 +1,15 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 32
+  - - n_epochs
+    - 1
+  - - n_steps
+    - 64
+  - - n_timesteps
+    - 500.0
+  - - normalize
+    - dict(norm_obs=True, norm_reward=False)
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=[16])
