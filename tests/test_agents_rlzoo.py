@@ -16,6 +16,7 @@ from pathlib import Path
 import gymnasium as gym
 import pytest
 import torch
+from test_agents import _rewrite_data  # one copy of the zip-editing helper
 
 import certify
 from certify.agents import AgentLoadError, load_agent
@@ -195,20 +196,6 @@ def test_policy_pth_refusal_is_clean_and_no_trust_advice_under_trust(tmp_path, p
     assert main(["rollout", "--agent", str(bad), "--tasks", "0", "--trust-agent", "-q"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "\x1b" not in err and "--trust-agent" not in err and "Traceback" not in err
-
-
-def _rewrite_data(src: Path, dst: Path, edit) -> Path:
-    import json
-
-    with zipfile.ZipFile(src) as z:
-        members = {name: z.read(name) for name in z.namelist()}
-    data = json.loads(members["data"])
-    edit(data)
-    members["data"] = json.dumps(data).encode()
-    with zipfile.ZipFile(dst, "w") as z:
-        for name, raw in members.items():
-            z.writestr(name, raw)
-    return dst
 
 
 def test_cnn_and_dqn_are_refused_for_what_they_are(tmp_path, parking):

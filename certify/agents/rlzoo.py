@@ -242,8 +242,8 @@ def resolve_run_zip(folder: str | Path, algo: str, env: str, exp_id: int = 0, lo
     if exp_id == 0:
         exp_id = latest_run_id(algo_folder, name)
         if exp_id == 0:
-            raise RunFolderError(f"{algo_folder}: no run folder {name}_N for env {env} "
-                                 f"(folders there: {', '.join(sorted(d.name for d in algo_folder.iterdir())) or 'none'})")
+            there = ", ".join(sorted(d.name for d in algo_folder.iterdir())) or "none"
+            raise RunFolderError(f"{algo_folder}: no run folder {name}_N for env {env} (folders there: {there})")
     run = algo_folder / f"{name}_{exp_id}" if exp_id > 0 else algo_folder
     if not run.is_dir():
         raise RunFolderError(f"{run}: no such run folder (runs of {env} there: {', '.join(runs) or 'none'})")
@@ -252,7 +252,8 @@ def resolve_run_zip(folder: str | Path, algo: str, env: str, exp_id: int = 0, lo
     elif load_checkpoint is not None:
         path = run / f"rl_model_{int(load_checkpoint)}_steps.zip"
     elif load_last_checkpoint:
-        checkpoints = [(s, p) for p in run.glob("rl_model_*_steps.zip") for s in [_checkpoint_steps(p)] if s is not None]
+        checkpoints = [(s, p) for p in run.glob("rl_model_*_steps.zip")
+                       for s in [_checkpoint_steps(p)] if s is not None]
         if not checkpoints:
             raise RunFolderError(f"{run}: no checkpoint rl_model_N_steps.zip (train with --save-freq)")
         path = max(checkpoints)[1]

@@ -140,7 +140,7 @@ def read_vecnormalize(path: str | Path) -> ObservationNormalizer:
 
 
 def trusted_vecnormalize(path: str | Path) -> ObservationNormalizer:
-    """Plain ``pickle.load`` (runs whatever the file holds: only for --trust-agent); refuses anything but VecNormalize."""
+    """Plain ``pickle.load`` (runs whatever the file holds: only for --trust-agent); only a VecNormalize is taken."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     try:
