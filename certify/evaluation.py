@@ -1,14 +1,30 @@
-"""The evaluation pipeline: oracle-trained (default) and agent-trained certificates, and checking agents.
+"""The evaluation pipeline as a library: everything ``certify check``, ``compare`` and ``demo`` do, without the CLI.
 
-- ``oracle_certificate``: plans oracle trajectories on the family's training tasks,
-  trains the default certificate on them and caches it (with the oracle set)
-  under the user's cache folder, keyed by the sha256 of everything it depends on
-  (env parameters, planner and its settings, seeds, certificate kind, training
-  config, certify's version). ``certify check --agent`` without ``--certificate``
-  uses it.
-- ``agent_certificate``: the paper's "RL-trained" certificate: trained on the
-  agent's own trajectories of the training tasks that solve their task.
-- ``evaluate``: roll an agent out on tasks and check its trajectories.
+Certificates:
+
+- ``load_certificate_file``: the one way the pipeline reads a certificate file (neural or convex).
+- ``oracle_certificate``: the environment's default certificate: plans oracle trajectories
+  on the family's training tasks, trains on them and caches both under the user's cache
+  folder, keyed by the sha256 of everything it depends on (env parameters, planner,
+  seeds, certificate kind, training config, certify's version).
+- ``resolve_certificates``: given certificate files, or else the default one.
+- ``agent_certificate``: the paper's "RL-trained" certificate, trained on the agent's
+  own trajectories of the training tasks that solve their task.
+- ``training_set``: the trajectories ``certify train`` trains on, and their family.
+
+Checking (files written by ``certify.reports``):
+
+- ``check_trajectories``: a trajectory set against a certificate -> ``CheckRun``
+  (report.json, counterexamples, plots under a folder).
+- ``evaluate_agents``: roll agents out and check each against every certificate
+  (and, if asked, its own RL-trained one) -> ``AgentRun`` per agent; ``check_agent``
+  is one agent against one certificate with the files directly under one folder.
+- ``score``: the Figure 2 bar of a check; ``certify.reports.write_comparison`` draws them.
+- ``run_demo``: the whole pipeline on an environment's defaults (``certify demo``).
+
+Progress goes through optional callbacks: ``notify(message)`` for one-line messages,
+and ``progress(label, total)``, a context manager yielding a callable that takes the
+number of items done so far (or None). Refusals raise ``certify.errors.CertifyError``.
 """
 
 from __future__ import annotations
@@ -16,15 +32,55 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
-from collections.abc import Callable, Sequence
+import time
+import zipfile
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from certify.envs.base import EnvModel
 from certify.errors import CertifyError
+from certify.reports import (
+    AgentRun,
+    CheckRun,
+    check_folder,
+    check_report,
+    safe_name,
+    write_check_files,
+    write_comparison,
+)
+from certify.summary import AgentScore
+from certify.tasks import TaskFamily
 from certify.trajectories import TrajectorySet
+
+__all__ = [
+    "AgentRun", "CertificateBundle", "CheckRun", "DemoRun", "MismatchError", "OracleCertificateConfig",
+    "TaskRangeError", "agent_certificate", "cache_root", "certificate_constraints", "check_agent",
+    "check_trajectories", "demo_agents", "evaluate_agents", "load_agents", "load_certificate_file", "model_of",
+    "oracle_certificate", "plan_oracle", "resolve_certificates", "run_demo", "score", "shipped_agents",
+    "solved_all_training", "task_indices", "training_set", "trajectory_env",
+]
+
+Notify = Callable[[str], None]
+"""Receives one-line progress messages."""
+ProgressBar = Callable[[str, int], AbstractContextManager[Callable[[int], None] | None]]
+"""``progress(label, total)``: a context manager yielding ``update(done)`` (or None for no display)."""
+
+# the shipped demo agents (SB3 zips with a certify.json member naming their env)
+EXAMPLE_AGENTS = Path(__file__).resolve().parents[1] / "examples" / "agents"
+
+
+class MismatchError(CertifyError):
+    """Inputs that do not belong together (trajectories, certificate and environment of different families)."""
+
+
+class TaskRangeError(CertifyError, ValueError):
+    """A task range that does not parse ("5-19", "0,2,4" and "3" do)."""
+
+
+# --- small pieces ----------------------------------------------------------------------------------------------
 
 
 def cache_root() -> Path:
@@ -33,6 +89,83 @@ def cache_root() -> Path:
         return Path(os.environ["CERTIFY_CACHE"])
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "certify"
+
+
+def task_indices(model: EnvModel | None, tasks: str | Sequence[int] | None,
+                 default: Sequence[int] | None = None) -> list[int]:
+    """The task indices to work on: ``tasks`` ("5-19", "0,2,4", or indices), else ``default``, else all tasks.
+
+    "All tasks" is ``range(model.family().n_tasks)`` (training and test tasks); ``model``
+    may be None when ``tasks`` or ``default`` is given. A bad range raises ``TaskRangeError``.
+    """
+    from certify.tasks import parse_task_range
+
+    if isinstance(tasks, str):
+        try:
+            return parse_task_range(tasks)
+        except ValueError as e:
+            raise TaskRangeError(str(e)) from None
+    if tasks is not None:
+        return [int(i) for i in tasks]
+    if default is not None:
+        return list(default)
+    if model is None:
+        raise TaskRangeError("no tasks given and no model to take all tasks of")
+    return list(range(model.family().n_tasks))
+
+
+def counting(update: Callable[[int], None] | None) -> Callable[..., None] | None:
+    """A callback that counts its calls and passes the count on (for callers reporting each finished item)."""
+    if update is None:
+        return None
+    done = [0]
+
+    def tick(*_args) -> None:
+        done[0] += 1
+        update(done[0])
+
+    return tick
+
+
+@contextmanager
+def _bar(progress: ProgressBar | None, label: str, total: int) -> Iterator[Callable[[int], None] | None]:
+    if progress is None:
+        yield None
+    else:
+        with progress(label, total) as update:
+            yield update
+
+
+def _say(notify: Notify | None, message: str) -> None:
+    if notify is not None:
+        notify(message)
+
+
+# --- certificates ----------------------------------------------------------------------------------------------
+
+
+def load_certificate_file(path: str | os.PathLike) -> Any:
+    """Load a certificate file: a convex certificate (JSON, ``verifiers.convex``) or a neural one (.pt).
+
+    Every certificate file the pipeline reads goes through here.
+    """
+    from verifiers.convex import is_convex_file, load_convex_certificate
+
+    if is_convex_file(path):
+        return load_convex_certificate(path)
+    from certify.certificates import load_certificate
+
+    return load_certificate(path)
+
+
+def certificate_constraints(cert) -> Callable:
+    """The unsafe-set predicate (``model.violates``) of the environment the certificate was trained on."""
+    from certify.envs import make_model
+
+    if not cert.env:
+        raise MismatchError("the absorbing-failure check needs the environment's constraints; the certificate "
+                            "names no environment")
+    return make_model(cert.env, **cert.family_params).violates
 
 
 @dataclass(frozen=True)
@@ -65,21 +198,39 @@ class OracleCertificateConfig:
 
 @dataclass
 class CertificateBundle:
-    """A certificate with the file it lives in and the trajectories it was trained on."""
+    """A certificate with the file it lives in and the trajectories it was trained on (None when not known).
+
+    ``label`` names it in reports and Figure 2 ("oracle-trained", "RL-trained", a file's stem).
+    """
 
     certificate: Any
     path: Path
-    trajectories: TrajectorySet
+    trajectories: TrajectorySet | None
     cached: bool
     label: str
 
 
+def plan_oracle(model: EnvModel, planner: str = "casadi", episodes: int = 4, seed: int = 0,
+                progress: ProgressBar | None = None) -> TrajectorySet:
+    """Oracle trajectories of every training task (``episodes`` each); refused unless the planner solved them all."""
+    from planners.registry import get_planner, plan_tasks
+
+    family = model.family()
+    with _bar(progress, f"planning ({planner})", len(family.train_indices) * episodes) as update:
+        oracle, results = plan_tasks(get_planner(planner, model), model, family.train_indices, episodes=episodes,
+                                     seed=seed, progress=counting(update))
+    unsolved = [r for r in results if not r.result.success]
+    if unsolved or len(oracle) == 0:
+        first = unsolved[0] if unsolved else None
+        why = f": task {first.task_index} episode {first.episode}: {first.result.reason}" if first else ""
+        raise CertifyError(f"the {planner} oracle did not solve every training task{why}")
+    return oracle
+
+
 def oracle_certificate(model: EnvModel, config: OracleCertificateConfig | None = None, use_cache: bool = True,
-                       cache_dir: Path | None = None,
-                       progress: Callable[[str], None] | None = None) -> CertificateBundle:
+                       cache_dir: Path | None = None, notify: Notify | None = None) -> CertificateBundle:
     """The environment's default certificate: trained on oracle trajectories of the training tasks (cached)."""
     from certify.certificates import load_certificate, train_certificate
-    from planners.registry import get_planner, plan_tasks
 
     config = config or OracleCertificateConfig()
     folder = Path(cache_dir) if cache_dir is not None else cache_root()
@@ -89,17 +240,9 @@ def oracle_certificate(model: EnvModel, config: OracleCertificateConfig | None =
         return CertificateBundle(load_certificate(cert_path), cert_path, TrajectorySet.load(oracle_path), True,
                                  "oracle-trained")
     family = model.family()
-    if progress:
-        progress(f"planning oracle trajectories on training tasks {family.train_indices} ({config.planner})")
-    planner = get_planner(config.planner, model)
-    oracle, results = plan_tasks(planner, model, family.train_indices, episodes=config.episodes, seed=config.seed)
-    unsolved = [r for r in results if not r.result.success]
-    if unsolved or len(oracle) == 0:
-        first = unsolved[0] if unsolved else None
-        why = f": task {first.task_index} episode {first.episode}: {first.result.reason}" if first else ""
-        raise CertifyError(f"the {config.planner} oracle did not solve every training task{why}")
-    if progress:
-        progress(f"training the default certificate ({config.network}, {config.param}) on {len(oracle)} "
+    _say(notify, f"planning oracle trajectories on training tasks {family.train_indices} ({config.planner})")
+    oracle = plan_oracle(model, config.planner, config.episodes, config.seed)
+    _say(notify, f"training the default certificate ({config.network}, {config.param}) on {len(oracle)} "
                  "oracle trajectories")
     cert, _ = train_certificate(oracle, family, model=config.network, param=config.param, seed=config.seed,
                                 **config.training)
@@ -109,11 +252,28 @@ def oracle_certificate(model: EnvModel, config: OracleCertificateConfig | None =
     return CertificateBundle(cert, cert_path, oracle, False, "oracle-trained")
 
 
+def resolve_certificates(model: EnvModel, paths: Sequence[str | os.PathLike] = (),
+                         notify: Notify | None = None) -> list[CertificateBundle]:
+    """The certificates to check against: the given files (labelled by their stem), else the env's default one."""
+    if paths:
+        bundles = []
+        for p in paths:
+            cert = load_certificate_file(p)
+            if cert.env and cert.env != model.name:
+                raise MismatchError(f"--certificate {p}: a certificate of environment {cert.env!r}, "
+                                    f"not {model.name!r}")
+            bundles.append(CertificateBundle(cert, Path(p), None, False, Path(p).stem))
+        return bundles
+    bundle = oracle_certificate(model, notify=notify)
+    _say(notify, f"default certificate: {bundle.path} ({'cached' if bundle.cached else 'trained now'})")
+    return [bundle]
+
+
 def agent_certificate(trajectories: TrajectorySet, model: EnvModel, out_path: Path, network: str = "mlp",
                       param: str = "structured", seed: int = 0) -> CertificateBundle | None:
     """The "RL-trained" certificate of the paper: trained on the agent's solving training-task trajectories.
 
-    Returns None when the agent solved no training trajectory (nothing to train on).
+    Saved to ``out_path``. Returns None when the agent solved no training trajectory (nothing to train on).
     """
     from certify.certificates import train_certificate
 
@@ -124,6 +284,118 @@ def agent_certificate(trajectories: TrajectorySet, model: EnvModel, out_path: Pa
     cert, _ = train_certificate(train, family, model=network, param=param, seed=seed)
     cert.save(out_path)
     return CertificateBundle(cert, Path(out_path), train, False, "RL-trained")
+
+
+def trajectory_env(ts: TrajectorySet, env: str | None = None) -> tuple[str, dict]:
+    """(environment name, family parameters) a trajectory set was made on; ``env`` overrides (its defaults)."""
+    name = env or ts.meta.get("env")
+    if not name:
+        raise MismatchError("the trajectory file names no environment (meta 'env'); pass --env")
+    params = ts.meta.get("params") or {} if (env is None or env == ts.meta.get("env")) else {}
+    return name, params
+
+
+def model_of(ts: TrajectorySet, env: str | None = None) -> EnvModel:
+    """The environment model a trajectory set was made on (``trajectory_env``), refused if its states do not fit."""
+    from certify.envs import make_model
+
+    name, params = trajectory_env(ts, env)
+    model = make_model(name, **params)
+    if ts.state_dim != model.state_dim:
+        raise MismatchError(f"the trajectories have states of dimension {ts.state_dim}, environment {name!r} has "
+                            f"{model.state_dim}")
+    return model
+
+
+def training_set(trajectories: str | os.PathLike, env: str | None = None,
+                 tasks: str | Sequence[int] | None = None) -> tuple[TrajectorySet, TaskFamily]:
+    """(training trajectories, family) for ``certify train``: the file's trajectories of ``tasks``.
+
+    ``tasks`` defaults to the family's training tasks; the family is the file's (``model_of``).
+    """
+    import numpy as np
+
+    ts = TrajectorySet.load(trajectories)
+    family = model_of(ts, env).family()
+    indices = task_indices(None, tasks, default=family.train_indices)
+    sel = np.isin(ts.task_index, indices)
+    if not sel.any():
+        raise CertifyError(f"{trajectories}: no trajectory of tasks {indices[0]}..{indices[-1]}")
+    return ts.select(sel), family
+
+
+# --- checking --------------------------------------------------------------------------------------------------
+
+
+def _differing_params(ts_params, cert_params) -> list[str]:
+    """``name: trajectories vs certificate`` for family parameters that both record and that differ."""
+    import numpy as np
+
+    if not isinstance(ts_params, dict) or not isinstance(cert_params, dict):
+        return []
+    out = []
+    for k in sorted(set(ts_params) & set(cert_params)):
+        a, b = ts_params[k], cert_params[k]
+        try:
+            same = np.array_equal(np.asarray(a, dtype=float), np.asarray(b, dtype=float), equal_nan=True)
+        except (TypeError, ValueError):
+            same = a == b
+        if not same:
+            out.append(f"{k}: {a!r} vs {b!r}")
+    return out
+
+
+def check_trajectories(ts: TrajectorySet, certificate, out_dir: str | os.PathLike, threshold: float = 10.0,
+                       agent: str | None = None, certificate_path: str | os.PathLike | None = None,
+                       fmt: str = "parquet", feed: str | None = None, inputs: dict | None = None,
+                       seeds: dict | None = None, plots: bool = True, unsafe: Callable | None = None,
+                       extra: dict | None = None) -> CheckRun:
+    """Check ``ts`` against ``certificate`` (Definition 3.2) and write the check's files under ``out_dir``.
+
+    Writes report.json, counterexamples.FMT and (``plots``) certificate_values.png|svg and
+    training_loss.png|svg (``certify.reports.write_check_files``), as ``certify check`` does.
+
+    Args:
+        ts: the trajectories.
+        certificate: a loaded certificate (``load_certificate_file``) of the trajectories' family.
+        threshold: a task passes at at most this violation %.
+        agent: the agent's name in the report (default: the set's meta).
+        certificate_path: the certificate's file (recorded with its sha256).
+        fmt: counterexample format, "parquet" or "npz".
+        feed: LSTM feeding ("single" or "concatenated"; default: the certificate's).
+        inputs, seeds: recorded in the report's provenance (inputs: name -> file).
+        unsafe: a constraint-violation predicate on states (e.g. ``model.violates``): turns on the
+            absorbing-failure check of ``verifiers.empirical`` (an episode ended by a collision is
+            one condition-2 violation more); the report says whether it was on.
+        extra: further top-level keys of the report.
+    Raises ``MismatchError`` when the trajectories are of another environment or family.
+    """
+    from verifiers.counterexamples import WRITERS
+    from verifiers.empirical import check
+
+    if fmt not in WRITERS:
+        raise CertifyError(f"unknown counterexample format {fmt!r}; choose one of: {', '.join(sorted(WRITERS))}")
+    if certificate.env and ts.meta.get("env") and ts.meta["env"] != certificate.env:
+        raise MismatchError(f"the trajectories are of environment {ts.meta['env']!r}, the certificate of "
+                            f"{certificate.env!r}")
+    differ = _differing_params(ts.meta.get("params"), getattr(certificate, "family_params", None))
+    if differ:
+        raise MismatchError(f"the trajectories' task family differs from the certificate's ({'; '.join(differ)}): "
+                            "the certificate's tasks (goals, starts, horizons, eps) are not those the trajectories "
+                            "were made on")
+    result = check(certificate, ts, certificate.family, threshold=threshold, feed=feed, unsafe=unsafe)
+    report = check_report(result, certificate, ts, agent=agent, certificate_path=certificate_path, seeds=seeds,
+                          inputs=inputs, absorbing=unsafe is not None, extra=extra)
+    return CheckRun(result, report, write_check_files(result, report, certificate, out_dir, fmt=fmt, plots=plots))
+
+
+def score(name: str, label: str, run: CheckRun, solved_training: bool | None) -> AgentScore:
+    """The Figure 2 bar of one check: test tasks passed, solved test trajectories, test violation %."""
+    test = [t for t in run.result.tasks if t.split == "test"]
+    return AgentScore(agent=name, certificate=label, passed=sum(t.passed for t in test), tasks=len(test),
+                      violation_pct=float(run.report["summary"]["test"]["violation_pct"]),
+                      solved=sum(t.solved for t in test), trajectories=sum(t.trajectories for t in test),
+                      solved_all_training=solved_training)
 
 
 def solved_all_training(trajectories: TrajectorySet, n_train: int) -> bool | None:
@@ -137,23 +409,181 @@ def solved_all_training(trajectories: TrajectorySet, n_train: int) -> bool | Non
     return bool(trajectories.solved[sel].all())
 
 
-def safe_name(name: str, taken: set[str]) -> str:
-    """A folder name for an agent: its name with path-unsafe characters replaced, unique among ``taken``."""
-    base = "".join(c if c.isalnum() or c in "-_." else "-" for c in name).strip("-.") or "agent"
-    out, k = base, 2
-    while out in taken:
-        out, k = f"{base}-{k}", k + 1
-    taken.add(out)
-    return out
+def load_agents(specs: Sequence[str], model: EnvModel, trust: bool = False, stochastic: bool = False,
+                algo: str | None = None) -> list:
+    """Load every agent spec (``certify.agents.load_agent``; safe by default); duplicate specs are refused."""
+    from certify.agents import load_agent
+
+    dup = sorted({s for s in specs if specs.count(s) > 1})
+    if dup:
+        raise CertifyError(f"--agent given twice: {', '.join(dup)}")
+    return [load_agent(s, model, trust=trust, deterministic=not stochastic, algo=algo) for s in specs]
 
 
-def replace_dir(tmp: Path, final: Path) -> None:
-    """Move a finished folder into place (the old one, if any, is replaced only now)."""
-    if final.exists():
-        shutil.rmtree(final)
-    os.replace(tmp, final)
+def _agent_inputs(description: dict, cert_path: Path) -> dict:
+    """The input files of an agent's check: the certificate, and the agent's zip where it is one."""
+    inputs = {"certificate": cert_path}
+    spec = description.get("spec", "")
+    if spec.endswith(".zip") and Path(spec).is_file():
+        inputs["agent"] = Path(spec)
+    return inputs
 
 
-def test_tasks(model: EnvModel, tasks: Sequence[int] | None) -> list[int]:
+def evaluate_agents(agents: Sequence, model: EnvModel, certificates: Sequence[CertificateBundle],
+                    tasks: Sequence[int], episodes: int, seed: int, out_dir: str | os.PathLike,
+                    threshold: float = 10.0, rl_certificates: bool = False, single: bool = False,
+                    fmt: str = "parquet", unsafe: Callable | None = None, feed: str | None = None,
+                    notify: Notify | None = None, progress: ProgressBar | None = None) -> list[AgentRun]:
+    """Roll out every agent on ``tasks`` and check it against every certificate (and its own, if asked).
+
+    Files (``certify.reports``): ``out_dir/agents/NAME/trajectories.npz`` and one check's files
+    under ``out_dir/agents/NAME/LABEL/``; with ``single`` (one agent, one certificate, as
+    ``certify check --agent``) the check's files go directly under ``out_dir`` (see ``check_agent``).
+
+    Args:
+        agents: loaded agents (``load_agents``).
+        certificates: what to check against (``resolve_certificates``).
+        tasks, episodes, seed: the rollouts (every task ``episodes`` times, start states seeded).
+        rl_certificates: also train each agent's own certificate on its solving training-task
+            trajectories (the paper's "RL-trained" bar; not for oracle agents, whose own is the oracle's).
+        unsafe, feed, fmt, threshold: as in ``check_trajectories``.
+        notify, progress: progress callbacks (module docstring).
+    Returns one ``AgentRun`` per agent, in order; their scores are Figure 2's bars (``write_comparison``).
+    """
     family = model.family()
-    return list(tasks) if tasks is not None else list(range(family.n_tasks))
+    out_dir = Path(out_dir)
+    taken: set[str] = set()
+    runs = []
+    for agent in agents:
+        name = safe_name(agent.name, taken)
+        with _bar(progress, f"rollout {agent.name}", len(tasks) * episodes) as update:
+            ts = agent.rollout(model, tasks, episodes=episodes, seed=seed, progress=update)
+        run = AgentRun(name, agent.describe(), ts)
+        trained_ok = solved_all_training(ts, family.n_train)
+        base = out_dir if single else out_dir / "agents" / name
+        if not single:
+            ts.save(base / "trajectories.npz")
+        bundles = list(certificates)
+        if rl_certificates and run.description.get("kind") != "oracle":
+            own = agent_certificate(ts, model, base / "rl-certificate.pt", seed=seed)
+            if own is None:
+                _say(notify, f"{agent.name}: no solved training trajectory, no RL-trained certificate")
+            else:
+                bundles.append(own)
+        for b in bundles:
+            where = base if single else out_dir / check_folder(name, b.label)
+            check = check_trajectories(ts, b.certificate, where, threshold=threshold, agent=agent.name,
+                                       certificate_path=b.path, fmt=fmt, seeds={"rollout": seed}, unsafe=unsafe,
+                                       feed=feed, inputs=_agent_inputs(run.description, b.path),
+                                       extra={"agent_description": run.description, "certificate_label": b.label})
+            run.checks[b.label] = check
+            run.scores.append(score(name, b.label, check, trained_ok))  # unique: the figure keys bars by it
+        runs.append(run)
+    return runs
+
+
+def check_agent(agent, model: EnvModel, certificate: CertificateBundle, tasks: Sequence[int], episodes: int,
+                seed: int, out_dir: str | os.PathLike, threshold: float = 10.0, fmt: str = "parquet",
+                unsafe: Callable | None = None, feed: str | None = None, notify: Notify | None = None,
+                progress: ProgressBar | None = None) -> AgentRun:
+    """One agent against one certificate, as ``certify check --agent``: files directly under ``out_dir``.
+
+    Writes the check's files (``check_trajectories``) and the rollouts as ``trajectories.npz``
+    (appended to the check's ``files``). The returned run's ``checks`` holds the one check.
+    """
+    (run,) = evaluate_agents([agent], model, [certificate], tasks, episodes, seed, out_dir, threshold=threshold,
+                             single=True, fmt=fmt, unsafe=unsafe, feed=feed, notify=notify, progress=progress)
+    path = Path(out_dir) / "trajectories.npz"
+    run.trajectories.save(path)
+    run.checks[certificate.label].files.append(path)
+    return run
+
+
+# --- the demo --------------------------------------------------------------------------------------------------
+
+
+def shipped_agents(env: str, folder: Path = EXAMPLE_AGENTS) -> list[Path]:
+    """The demo agents shipped in ``examples/agents/`` that were trained on ``env``.
+
+    A zip's environment is read from its ``certify.json`` member (plain JSON, written
+    by ``certify train-agent``); zips without one are not demo agents.
+    """
+    found = []
+    for path in sorted(folder.glob("*.zip")) if folder.is_dir() else []:
+        try:
+            with zipfile.ZipFile(path) as z:
+                doc = json.loads(z.read("certify.json"))
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+            continue
+        if (doc.get("training") or {}).get("env") == env:
+            found.append(path)
+    return found
+
+
+def demo_agents(env: str, planner: str = "casadi", notify: Notify | None = None) -> list[str]:
+    """The agent specs the demo checks: the shipped agents of ``env`` (else its scripted baselines), the oracle."""
+    from certify.policies import scripted_names
+
+    specs = [str(p) for p in shipped_agents(env)]
+    if not specs:  # no trained agents shipped for this env: its scripted baselines stand in
+        specs = [f"scripted:{n}" for n in scripted_names(env) if n != "random"]
+        _say(notify, f"no shipped demo agents for {env!r} in examples/agents/: checking scripted baselines "
+                     f"({', '.join(specs) or 'none'}) and the oracle")
+    return [*specs, f"oracle:{planner}"]
+
+
+@dataclass
+class DemoRun:
+    """What ``run_demo`` made: the oracle set, the default certificate and its training log, the agents' runs."""
+
+    oracle: TrajectorySet
+    certificate: CertificateBundle
+    log: Any
+    runs: list[AgentRun]
+    files: list[Path]
+    seconds: float
+
+
+def run_demo(model: EnvModel, out_dir: str | os.PathLike, planner: str = "casadi", episodes: int = 2,
+             oracle_episodes: int = 4, tasks: Sequence[int] | None = None, seed: int = 0, threshold: float = 10.0,
+             notify: Notify | None = None, progress: ProgressBar | None = None) -> DemoRun:
+    """The whole pipeline on an environment's defaults (``certify demo``), everything written under ``out_dir``.
+
+    Plans oracle trajectories on the training tasks (``oracle.npz``), trains the default
+    certificate (structured MLP) on them (``certificate.pt``), rolls out the demo agents
+    (``demo_agents``) on ``tasks`` (default: all), checks each against the oracle-trained
+    certificate and against its own RL-trained one, and writes the comparison
+    (Figure 2, summary.md, report.json, agents/).
+    """
+    from certify.agents import load_agent
+    from certify.certificates import train_certificate
+
+    t0 = time.perf_counter()
+    family = model.family()
+    indices = task_indices(model, tasks)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    _say(notify, f"1/3 planning oracle trajectories ({planner}) on training tasks {family.train_indices}")
+    oracle = plan_oracle(model, planner, oracle_episodes, seed, progress=progress)
+    oracle.save(out_dir / "oracle.npz")
+
+    _say(notify, f"2/3 training the default certificate on {len(oracle)} oracle trajectories")
+    cert, log = train_certificate(oracle, family, model="mlp", param="structured", seed=seed)
+    cert.save(out_dir / "certificate.pt")
+    _say(notify, f"    {log.epochs} epochs, final loss {log.loss[-1]:.3g}, {log.violations} training violations, "
+                 f"{log.seconds:.1f} s")
+    bundle = CertificateBundle(cert, out_dir / "certificate.pt", oracle, False, "oracle-trained")
+
+    agents = [load_agent(s, model) for s in demo_agents(model.name, planner, notify)]
+    _say(notify, f"3/3 checking {', '.join(a.name for a in agents)} on tasks {indices[0]}..{indices[-1]}")
+    runs = evaluate_agents(agents, model, [bundle], indices, episodes, seed, out_dir, threshold=threshold,
+                           rl_certificates=True, notify=notify, progress=progress)
+    notes = [f"Oracle: {len(oracle)} {planner} trajectories of training tasks {family.train_indices}; "
+             f"certificate: structured MLP, {log.epochs} epochs, {log.violations} training violations.",
+             f"Agents rolled out on tasks {indices[0]}..{indices[-1]}, {episodes} episode(s) each, seed {seed}; "
+             "'RL-trained' bars use a certificate trained on the agent's own solving training trajectories."]
+    files = write_comparison(runs, out_dir, model.name, threshold, {"seed": seed}, title=f"certify demo ({model.name})",
+                             notes=notes)
+    return DemoRun(oracle, bundle, log, runs, [out_dir / "oracle.npz", out_dir / "certificate.pt", *files],
+                   time.perf_counter() - t0)

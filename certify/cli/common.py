@@ -1,19 +1,15 @@
-"""What every command shares: the rich consoles, one-line errors, atomic file writes, provenance."""
+"""What every command shares: the rich consoles, one-line errors, progress display, option helpers."""
 
 from __future__ import annotations
 
 import contextlib
-import json
-import os
-import platform
-import sys
-from collections.abc import Callable, Iterator
-from pathlib import Path
+from collections.abc import Callable, Iterator, Sequence
+from functools import partial
 
 from rich.console import Console
 
 from certify.errors import CertifyError
-from certify.files import atomic_path, json_default, sha256_file  # noqa: F401  (atomic_path re-exported)
+from certify.evaluation import TaskRangeError, task_indices
 
 console = Console()
 err_console = Console(stderr=True)
@@ -28,35 +24,12 @@ def fail(message: str) -> None:
     raise UsageError(message)
 
 
-def write_json(path: str | os.PathLike, obj) -> Path:
-    """Write JSON atomically (sorted keys, indented)."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=json_default) + "\n")
-    return Path(path)
-
-
-def versions() -> dict:
-    """Versions of Python and the libraries whose behaviour a result depends on (those importable)."""
-    from importlib import metadata
-
-    out = {"python": platform.python_version(), "platform": platform.platform()}
-    for dist in ("certify", "numpy", "torch", "gymnasium", "mujoco", "casadi", "ompl", "cvxpy",
-                 "stable-baselines3", "sb3-contrib"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
-
-
-def provenance(seeds: dict | None = None, inputs: dict | None = None) -> dict:
-    """What a report records about how it was made: command line, versions, seeds, input hashes."""
-    return {
-        "command": sys.argv[:],
-        "versions": versions(),
-        "seeds": seeds or {},
-        "inputs": {k: {"path": str(p), "sha256": sha256_file(p)} for k, p in (inputs or {}).items()},
-    }
+def tasks_option(model, tasks: str | None, default: Sequence[int] | None = None) -> list[int]:
+    """``--tasks`` as task indices (``certify.evaluation.task_indices``); a bad range names the option."""
+    try:
+        return task_indices(model, tasks, default)
+    except TaskRangeError as e:
+        fail(f"--tasks: {e}")
 
 
 @contextlib.contextmanager
@@ -76,17 +49,31 @@ def progress_bar(label: str, total: int, enabled: bool = True) -> Iterator[Calla
         yield lambda done: bar.update(task, completed=done)
 
 
-def counting(update: Callable[[int], None] | None) -> Callable[..., None] | None:
-    """A progress callback that counts its calls (for callers that report each finished item)."""
-    if update is None:
-        return None
-    done = [0]
+def say(message: str, quiet: bool = False) -> None:
+    """A dim progress message on stderr (none with --quiet)."""
+    if not quiet:
+        err_console.print(f"[dim]{message}[/]")
 
-    def tick(*_args) -> None:
-        done[0] += 1
-        update(done[0])
 
-    return tick
+def callbacks(quiet: bool) -> dict:
+    """The library's progress callbacks for a command: ``notify`` (messages) and ``progress`` (bars)."""
+    return {"notify": partial(say, quiet=quiet), "progress": partial(progress_bar, enabled=not quiet)}
+
+
+def comparison_table(runs, threshold: float):
+    """Per agent and certificate: test trajectories solved, test tasks passed, violation %, training solved."""
+    from rich.table import Table
+
+    from certify.summary import training_label
+
+    table = Table(title=f"test tasks (a task passes at <= {threshold:g} % violations)")
+    for col in ("agent", "certificate", "solved", "passed", "violation %", "training solved"):
+        table.add_column(col, justify="right", no_wrap=col in ("agent", "certificate"))
+    for r in runs:
+        for s in r.scores:
+            table.add_row(s.agent, s.certificate, f"{s.solved}/{s.trajectories}", f"{s.passed}/{s.tasks}",
+                          f"{s.violation_pct:.2f}", training_label(s.solved_all_training, "[red]no *[/]"))
+    return table
 
 
 def show_progress() -> bool:

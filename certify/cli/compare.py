@@ -6,38 +6,7 @@ from pathlib import Path
 
 import typer
 
-from certify.cli.common import console, fail
-
-
-def load_agents(specs: list[str], model, trust: bool, stochastic: bool, algo: str | None = None):
-    """Load every ``--agent`` (safe by default); duplicate specs are refused."""
-    from certify.agents import load_agent
-
-    if not specs:
-        fail("give at least one --agent")
-    dup = sorted({s for s in specs if specs.count(s) > 1})
-    if dup:
-        fail(f"--agent given twice: {', '.join(dup)}")
-    return [load_agent(s, model, trust=trust, deterministic=not stochastic, algo=algo) for s in specs]
-
-
-def certificates_for(model, paths: list[Path], quiet: bool):
-    """The certificates to check against: the given files, or the environment's default (oracle-trained)."""
-    from certify.certificates import load_certificate
-    from certify.cli.evaluate import say
-    from certify.evaluation import CertificateBundle, oracle_certificate
-
-    if paths:
-        bundles = []
-        for p in paths:
-            cert = load_certificate(p)
-            if cert.env and cert.env != model.name:
-                fail(f"--certificate {p}: a certificate of environment {cert.env!r}, not {model.name!r}")
-            bundles.append(CertificateBundle(cert, Path(p), None, False, Path(p).stem))
-        return bundles
-    bundle = oracle_certificate(model, progress=lambda m: say(m, quiet))
-    say(f"default certificate: {bundle.path} ({'cached' if bundle.cached else 'trained now'})", quiet)
-    return [bundle]
+from certify.cli.common import callbacks, comparison_table, console, fail, tasks_option
 
 
 def compare_command(
@@ -56,18 +25,21 @@ def compare_command(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
 ) -> None:
     """Check several agents against the same certificate(s) and draw the paper's Figure 2."""
-    from certify.cli.evaluate import check_agents, print_comparison, write_comparison
     from certify.envs import make_model
-    from certify.tasks import parse_task_range
+    from certify.evaluation import evaluate_agents, load_agents, resolve_certificates
+    from certify.reports import write_comparison
 
+    if not agent:
+        fail("give at least one --agent")
     model = make_model(env)
-    indices = parse_task_range(tasks) if tasks else list(range(model.family().n_tasks))
+    indices = tasks_option(model, tasks)
     agents = load_agents(agent, model, trust_agent, stochastic)
-    certs = certificates_for(model, certificate, quiet)
-    results = check_agents(agents, model, certs, indices, episodes, seed, threshold, output,
-                           rl_certificates=rl_certificates, quiet=quiet)
-    files = write_comparison(results, Path(output), env, threshold, {"rollout": seed}, title=f"certify compare ({env})")
-    print_comparison(results, threshold)
+    cb = callbacks(quiet)
+    certs = resolve_certificates(model, certificate, cb["notify"])
+    runs = evaluate_agents(agents, model, certs, indices, episodes, seed, output, threshold=threshold,
+                           rl_certificates=rl_certificates, **cb)
+    files = write_comparison(runs, output, env, threshold, {"rollout": seed}, title=f"certify compare ({env})")
+    console.print(comparison_table(runs, threshold))
     console.print(f"wrote {output}/ ({', '.join(p.name for p in files)} and agents/)")
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from certify.cli.common import console, counting, fail, progress_bar
+from certify.cli.common import console, fail, progress_bar, tasks_option
 
 
 def parse_settings(items: list[str]) -> dict:
@@ -64,15 +64,12 @@ def plan_command(
 ) -> None:
     """Plan oracle trajectories for tasks of an environment's family; print per task: solved, steps, time."""
     from certify.envs import make_model
-    from certify.tasks import parse_task_range
+    from certify.evaluation import counting
     from planners.registry import get_planner, plan_tasks
 
     if episodes < 1:
         fail(f"--episodes must be at least 1, got {episodes}")
-    try:
-        indices = parse_task_range(tasks)
-    except ValueError as e:
-        fail(f"--tasks: {e}")
+    indices = tasks_option(None, tasks)
     model = make_model(env)
     family = model.family()
     options = parse_settings(settings)

@@ -8,7 +8,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from certify.cli.common import console, fail, progress_bar, show_progress
+from certify.cli.common import console, fail, progress_bar, show_progress, tasks_option
 
 
 def summary_table(ts, family, title: str) -> Table:
@@ -41,14 +41,10 @@ def rollout_command(
 ) -> None:
     """Roll an agent on tasks of an environment's family (batched) and print per-task results."""
     from certify.envs import make_model
-    from certify.tasks import parse_task_range
 
     model = make_model(env)
     family = model.family()
-    try:
-        indices = parse_task_range(tasks)
-    except ValueError as e:
-        fail(f"--tasks: {e}")
+    indices = tasks_option(model, tasks)
     if agent is not None and policy is not None:
         fail("give either --agent or --policy, not both")
     if agent is None and (trust_agent or stochastic or algo):

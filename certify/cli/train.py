@@ -1,4 +1,4 @@
-"""``certify train``: train a certificate on trajectories that solve the training tasks."""
+"""``certify train``: train a certificate (neural, or ``--model convex``) on trajectories solving the training tasks."""
 
 from __future__ import annotations
 
@@ -10,38 +10,59 @@ from rich.table import Table
 
 from certify.cli.common import console, fail
 
-
-def family_of(ts, env: str | None = None):
-    """The task family a trajectory set was made on (its meta's env and params), or ``env``'s default."""
-    from certify.envs import make_model
-
-    name = env or ts.meta.get("env")
-    if not name:
-        fail("the trajectory file names no environment (meta 'env'); pass --env")
-    params = ts.meta.get("params") or {} if (env is None or env == ts.meta.get("env")) else {}
-    model = make_model(name, **params)
-    if ts.state_dim != model.state_dim:
-        fail(f"the trajectories have states of dimension {ts.state_dim}, environment {name!r} has {model.state_dim}")
-    return model.family()
+STRUCTURE_OF_PARAM = {"structured": "levels", "paper": "offsets"}  # --model convex: --param -> structure
 
 
-def training_set(trajectories: Path, env: str | None, tasks: str | None):
-    """(training trajectories, family): the file's trajectories of ``tasks`` (default: the training tasks)."""
+def _training_set(trajectories: Path, env: str | None, tasks: str | None):
+    """``certify.evaluation.training_set``, a bad ``--tasks`` naming the option."""
+    from certify.evaluation import TaskRangeError, training_set
+
+    try:
+        return training_set(trajectories, env, tasks)
+    except TaskRangeError as e:
+        fail(f"--tasks: {e}")
+
+
+def train_convex(trajectories: Path, param: str, output: Path, tasks: str | None, env: str | None,
+                 basis: str = "quadratic") -> None:
+    """``--model convex``: convex certificate synthesis (cvxpy + Clarabel), or the named conflicts.
+
+    ``--param structured`` synthesizes the ``levels`` structure (conditions 1 and 3 by
+    construction, as the structured neural certificate), ``--param paper`` the
+    ``offsets`` one; the feature basis is quadratic in the task-relative coordinates
+    (``verifiers.convex``). The certificate is written as JSON, which ``certify check``
+    and ``certify verify`` read like a neural certificate file. When no certificate
+    of the class exists, nothing is written but ``OUTPUT.conflicts.json``, the
+    conflicting transitions are listed, and the exit status is 1.
+    """
     import numpy as np
 
-    from certify.tasks import parse_task_range
-    from certify.trajectories import TrajectorySet
+    from certify.evaluation import trajectory_env
+    from certify.reports import write_json
+    from verifiers.convex import synthesize_for_family
 
-    ts = TrajectorySet.load(trajectories)
-    family = family_of(ts, env)
-    try:
-        indices = parse_task_range(tasks) if tasks else family.train_indices
-    except ValueError as e:
-        fail(f"--tasks: {e}")
-    sel = np.isin(ts.task_index, indices)
-    if not sel.any():
-        fail(f"{trajectories}: no trajectory of tasks {indices[0]}..{indices[-1]}")
-    return ts.select(sel), family
+    if param not in STRUCTURE_OF_PARAM:
+        fail(f"--param: unknown parameterization {param!r}; choose one of: {', '.join(sorted(STRUCTURE_OF_PARAM))}")
+    train, family = _training_set(trajectories, env, tasks)
+    name, params = trajectory_env(train, env)
+    t0 = time.perf_counter()
+    res = synthesize_for_family(train, family, basis=basis, env=name, structure=STRUCTURE_OF_PARAM[param],
+                                family_params=params)
+    elapsed = time.perf_counter() - t0
+    if not res.feasible:
+        path = write_json(Path(f"{output}.conflicts.json"), res.to_dict())
+        table = Table(title=f"no convex certificate ({STRUCTURE_OF_PARAM[param]}, {basis}) orders these transitions")
+        for col in ("kind", "trajectory", "task", "step", "slack"):
+            table.add_column(col, justify="right")
+        for c in res.conflicts[:50]:
+            table.add_row(c.kind, str(c.trajectory), str(int(train.task_index[c.trajectory])), str(c.step),
+                          f"{c.slack:.3g}")
+        console.print(table)
+        console.print(f"{len(res.conflicts)} conflicting constraints (best margin {res.margin:.3g}); wrote {path}")
+        raise typer.Exit(1)
+    res.certificate.save(output)
+    console.print(f"certificate {res.certificate.kind}: margin {res.margin:.3g} over {len(train)} trajectories of "
+                  f"tasks {','.join(map(str, np.unique(train.task_index)))} in {elapsed:.1f} s; wrote {output}")
 
 
 def train_command(
@@ -64,8 +85,6 @@ def train_command(
     from certify.certificates.networks import NETWORKS
 
     if model == "convex":  # convex synthesis (verifiers.convex): its own small branch
-        from certify.cli.convex_train import train_convex
-
         return train_convex(trajectories, param, output, tasks, env)
     if model not in NETWORKS:
         fail(f"--model: unknown network {model!r}; choose one of: {', '.join(sorted(NETWORKS))}")
@@ -73,7 +92,7 @@ def train_command(
         fail(f"--param: unknown parameterization {param!r}; choose one of: {', '.join(sorted(PARAMETERIZATIONS))}")
     if min_steps > max_steps:
         fail(f"--min-steps ({min_steps}) exceeds --max-steps ({max_steps})")
-    train, family = training_set(trajectories, env, tasks)
+    train, family = _training_set(trajectories, env, tasks)
     t0 = time.perf_counter()
     cert, log = train_certificate(train, family, model=model, param=param, seed=seed, max_steps=max_steps,
                                   min_steps=min_steps, feed=feed)

@@ -18,7 +18,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from certify.cli.common import console, fail, provenance
+from certify.cli.common import console, fail, tasks_option
 
 
 def verify_command(
@@ -39,9 +39,10 @@ def verify_command(
     trust_agent: bool = typer.Option(False, "--trust-agent", help="load the agent zip with pickle (trusted files)"),
 ) -> None:
     """Prove or falsify the certificate's conditions on whole regions of states (MLP certificates)."""
-    from certify.certificates import certificate_sha256, load_certificate
+    from certify.certificates import certificate_sha256
     from certify.envs import make_model
-    from certify.tasks import parse_task_range
+    from certify.evaluation import load_certificate_file
+    from certify.reports import provenance
     from certify.trajectories import TrajectorySet
     from verifiers.bounds import BOUND_METHODS
     from verifiers.box_conditions import NetworkPolicy, from_certificate
@@ -63,16 +64,13 @@ def verify_command(
         conds = ()
     if not conds or not set(conds) <= {1, 2, 3}:
         fail(f"--conditions: region verification checks conditions 1, 2 and 3, got {conditions!r}")
-    from verifiers.convex import is_convex_file, load_convex_certificate
-
-    if is_convex_file(certificate):
-        cert = load_convex_certificate(certificate)
+    cert = load_certificate_file(certificate)
+    if cert.kind.startswith("convex-"):
         try:
             layered = cert.layered()
         except ValueError as e:
             fail(str(e))
     else:
-        cert = load_certificate(certificate)
         if cert.model != "mlp":
             fail(f"region verification covers MLP certificates; this is a {cert.kind} certificate, whose value "
                  "depends on the states before it in its sequence (use certify check for it)")
@@ -83,12 +81,8 @@ def verify_command(
     model = make_model(env_name, **cert.family_params)
     family = model.family()
     ts = TrajectorySet.load(trajectories) if trajectories is not None else None
-    if tasks is not None:
-        task_list = parse_task_range(tasks)
-    elif ts is not None:
-        task_list = sorted({int(i) for i in ts.task_index})
-    else:
-        task_list = family.test_indices
+    task_list = tasks_option(model, tasks, sorted({int(i) for i in ts.task_index}) if ts is not None
+                             else family.test_indices)
     policy = None
     agent_info = None
     if agent is not None:

@@ -1,0 +1,206 @@
+"""Reports: what the pipeline writes, and the records of what it checked.
+
+One check (a trajectory set against one certificate) writes, under its folder::
+
+    report.json                    the check report of DESIGN.md, with provenance
+    counterexamples.parquet|npz    one row per flagged transition
+    certificate_values.png|svg     the certificate along the trajectories
+    training_loss.png|svg          the certificate's training loss, when its header records one
+
+A comparison of several agents (``certify compare``, ``certify demo``) writes::
+
+    DIR/report.json                all agents: their scores per certificate, provenance
+    DIR/violations.png|svg         Figure 2 of the paper
+    DIR/summary.md                 the table and the pictures
+    DIR/agents/NAME/trajectories.npz
+    DIR/agents/NAME/CERT/...       one check's files (above)
+
+Every file is written to a temporary name and renamed (``certify.files.atomic_path``).
+Computing the checks is ``certify.evaluation``'s; this module only records and writes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from certify.files import atomic_path, json_default, sha256_file
+from certify.summary import AgentScore
+
+# the libraries whose behaviour a result depends on (recorded where importable)
+VERSIONED = ("certify", "numpy", "torch", "gymnasium", "mujoco", "casadi", "ompl", "cvxpy", "stable-baselines3",
+             "sb3-contrib")
+
+
+@dataclass
+class CheckRun:
+    """One check of a trajectory set against one certificate: the checker's result, the report, the files written.
+
+    Attributes:
+        result: the ``verifiers.empirical.CheckResult``.
+        report: the ``report.json`` object (as written).
+        files: every file written, in order (report.json first).
+    """
+
+    result: Any
+    report: dict
+    files: list[Path]
+
+
+@dataclass
+class AgentRun:
+    """One agent's trajectories and its checks against each certificate.
+
+    Attributes:
+        name: the agent's folder name under ``agents/`` (its name made path-safe and unique).
+        description: the agent's ``describe()``.
+        trajectories: its rollouts (a ``TrajectorySet``).
+        checks: certificate label -> ``CheckRun``.
+        scores: one Figure 2 bar (``AgentScore``) per check, in the order of ``checks``.
+    """
+
+    name: str
+    description: dict
+    trajectories: Any
+    checks: dict[str, CheckRun] = field(default_factory=dict)
+    scores: list[AgentScore] = field(default_factory=list)
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> Path:
+    """Write JSON atomically (sorted keys, indented, numpy values and paths converted)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=json_default) + "\n")
+    return Path(path)
+
+
+def versions() -> dict:
+    """Versions of Python, the platform and the libraries in ``VERSIONED`` that are installed."""
+    from importlib import metadata
+
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for dist in VERSIONED:
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def provenance(seeds: dict | None = None, inputs: dict[str, str | os.PathLike] | None = None) -> dict:
+    """What a report records about how it was made: command line, versions, seeds, input files' sha256."""
+    return {
+        "command": sys.argv[:],
+        "versions": versions(),
+        "seeds": seeds or {},
+        "inputs": {k: {"path": str(p), "sha256": sha256_file(p)} for k, p in (inputs or {}).items()},
+    }
+
+
+def safe_name(name: str, taken: set[str]) -> str:
+    """A folder name for ``name``: path-unsafe characters replaced, unique among ``taken`` (which it joins)."""
+    base = "".join(c if c.isalnum() or c in "-_." else "-" for c in name).strip("-.") or "agent"
+    out, k = base, 2
+    while out in taken:
+        out, k = f"{base}-{k}", k + 1
+    taken.add(out)
+    return out
+
+
+def check_report(result, cert, ts, agent: str | None = None, certificate_path: str | os.PathLike | None = None,
+                 seeds: dict | None = None, inputs: dict | None = None, absorbing: bool = False,
+                 extra: dict | None = None) -> dict:
+    """The ``report.json`` object of one check (DESIGN.md "Check report").
+
+    Args:
+        result: the checker's ``CheckResult`` of ``ts`` against ``cert``.
+        agent: the agent's name (default: the set's meta ``agent`` or ``policy``).
+        certificate_path: the certificate's file (its path and sha256 are recorded).
+        seeds, inputs: recorded in the provenance (inputs: name -> file, hashed).
+        absorbing: whether the absorbing-failure check was on (``absorbing_failures``).
+        extra: further top-level keys (e.g. ``agent_description``, ``certificate_label``).
+    """
+    from certify.certificates import certificate_sha256
+
+    agent = agent if agent is not None else str(ts.meta.get("agent", ts.meta.get("policy", "")))
+    report = result.to_report(agent=agent, env=ts.meta.get("env_id") or ts.meta.get("env"),
+                              certificate_path=str(certificate_path) if certificate_path else None,
+                              certificate_sha256=certificate_sha256(certificate_path) if certificate_path else None,
+                              eps=cert.eps_table([t.index for t in result.tasks]),
+                              provenance=provenance(seeds=seeds, inputs=inputs))
+    report["absorbing_failures"] = absorbing
+    report.update(extra or {})
+    return report
+
+
+def write_check_files(result, report: dict, cert, out_dir: str | os.PathLike, fmt: str = "parquet",
+                      plots: bool = True) -> list[Path]:
+    """Write one check's files under ``out_dir``: report.json, counterexamples.FMT and (``plots``) the plots.
+
+    The counterexamples' agent, certificate hash and env id are the report's.
+    """
+    from certify.plots import plot_certificate_values, plot_training_loss
+    from verifiers.counterexamples import WRITERS, counterexamples
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = [write_json(out_dir / "report.json", report)]
+    cx = counterexamples(result, agent=report["agent"], certificate_sha256=report["certificate"]["sha256"],
+                         env_id=report["env"])
+    files.append(WRITERS[fmt](cx, out_dir / f"counterexamples.{fmt}"))
+    if plots:
+        files += plot_certificate_values(result, out_dir / "certificate_values")
+        loss = (cert.training.get("log") or {}).get("loss") or []
+        if loss:
+            files += plot_training_loss([loss], out_dir / "training_loss", title=f"{cert.kind} training loss")
+    return files
+
+
+def check_folder(agent: str, label: str) -> Path:
+    """Where a comparison keeps one agent's check against one certificate, relative to its folder."""
+    return Path("agents") / agent / safe_name(label, set())
+
+
+def comparison_report(runs: Sequence[AgentRun], env: str, threshold: float, seeds: dict) -> dict:
+    """The combined ``report.json`` of a comparison: one row per agent and certificate, provenance."""
+    return {
+        "env": env,
+        "threshold": threshold,
+        "agents": [{"name": r.name, "description": r.description,
+                    "solved_all_training": s.solved_all_training,
+                    "certificate": s.certificate, "test_tasks": s.tasks, "passed": s.passed,
+                    "solved": s.solved, "test_trajectories": s.trajectories, "violation_pct": s.violation_pct,
+                    "report": str(check_folder(r.name, s.certificate) / "report.json")}
+                   for r in runs for s in r.scores],
+        "provenance": provenance(seeds=seeds),
+    }
+
+
+def write_comparison(runs: Sequence[AgentRun], out_dir: str | os.PathLike, env: str, threshold: float,
+                     seeds: dict, title: str, notes: Sequence[str] = ()) -> list[Path]:
+    """Write a comparison's files under ``out_dir``: Figure 2 (violations.png|svg), summary.md, report.json.
+
+    Args:
+        runs: the agents' runs (``certify.evaluation.evaluate_agents``), checked under ``out_dir``.
+        env: the environment's name, recorded in the report.
+        threshold: the pass threshold (violation %) the checks used.
+        seeds: recorded in the provenance.
+        title: heads the summary and the figure.
+        notes: paragraphs of the summary between the table and the pictures.
+    Returns the files written: violations.png, violations.svg, summary.md, report.json.
+    """
+    from certify.summary import figure_violations, write_summary
+
+    out_dir = Path(out_dir)
+    scores = [s for r in runs for s in r.scores]
+    figure = figure_violations(scores, out_dir / "violations", threshold, title=f"{title}: test-task violations")
+    traces = [p for r in runs for check in r.checks.values() for p in check.files
+              if p.suffix == ".png" and "certificate_values" in p.name]
+    summary = write_summary(out_dir / "summary.md", title, scores, threshold, images=[figure[0], *traces],
+                            notes=list(notes))
+    return [*figure, summary, write_json(out_dir / "report.json", comparison_report(runs, env, threshold, seeds))]
