@@ -120,14 +120,3 @@ def test_importing_certify_registers_every_spec_with_gymnasium():
         assert env_spec(name).id in gym.registry
     assert certify.make_model("reacher").env_id == env_spec("reacher").id
 
-
-def test_the_suite_never_writes_into_the_users_cache():
-    """conftest points CERTIFY_CACHE at a folder of this test run, so default certificates never land in ~/.cache."""
-    import os
-    from pathlib import Path
-
-    from certify.evaluation import cache_root
-
-    home_cache = Path(os.path.expanduser("~")) / ".cache" / "certify"
-    assert cache_root().resolve() != home_cache.resolve()
-    assert cache_root().resolve() == Path(os.environ["CERTIFY_TEST_CACHE"]).resolve()

@@ -155,3 +155,15 @@ def test_no_command_module_imports_another():
             assert not cli, path
         else:
             assert cli <= {"certify.cli.common"}, (path.name, cli)
+
+
+def test_the_suite_never_writes_into_the_users_cache():
+    """conftest points CERTIFY_CACHE at a folder of this test run, so default certificates never land in ~/.cache."""
+    import os
+    from pathlib import Path
+
+    from certify.evaluation import cache_root
+
+    home_cache = Path(os.path.expanduser("~")) / ".cache" / "certify"
+    assert cache_root().resolve() != home_cache.resolve()
+    assert cache_root().resolve() == Path(os.environ["CERTIFY_TEST_CACHE"]).resolve()
