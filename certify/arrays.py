@@ -103,23 +103,20 @@ def _python() -> ArrayNamespace:
     )
 
 
-def _interval() -> ArrayNamespace:
-    from verifiers.intervals import interval_namespace  # lazy: verifiers depend on certify, not the reverse
-
-    return interval_namespace()
-
-
 _FACTORIES: dict[str, Callable[[], ArrayNamespace]] = {
     "numpy": _numpy,
     "casadi": _casadi,
     "torch": _torch,
     "python": _python,
-    "interval": _interval,
 }
 
 
 def namespace(name: str) -> ArrayNamespace:
-    """The namespace for ``name`` ("numpy", "casadi", "torch", "python" floats or "interval": sound boxes)."""
+    """The namespace for ``name`` ("numpy", "casadi", "torch" or "python" floats).
+
+    Sound boxes ("interval") are a verifier's business: ``verifiers.intervals.interval_namespace()``,
+    passed explicitly where used (the model layer does not import verifiers).
+    """
     try:
         factory = _FACTORIES[name]
     except KeyError:

@@ -150,7 +150,11 @@ class TrajectorySet:
         idx = np.arange(len(self))[np.asarray(mask_or_indices)] if np.asarray(mask_or_indices).dtype == bool \
             else np.asarray(mask_or_indices, dtype=np.int64)
         picked = [self[int(k)] for k in idx]
-        return TrajectorySet.from_trajectories(picked, self.meta, self.state_dim, self.action_dim)
+        meta = dict(self.meta)
+        rec = meta.get("episode_of")
+        if isinstance(rec, list) and len(rec) == len(self):  # the recorded episode numbers follow the subset
+            meta["episode_of"] = [rec[int(k)] for k in idx]
+        return TrajectorySet.from_trajectories(picked, meta, self.state_dim, self.action_dim)
 
     def transition_index(self) -> tuple[np.ndarray, np.ndarray]:
         """For every transition (s_j, s_{j+1}) of every trajectory: the flat index of s_j and its trajectory.

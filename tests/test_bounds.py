@@ -9,7 +9,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from torch import nn
 
-from certify.arrays import namespace
 from verifiers.bounds import (
     BOUND_METHODS,
     RELU,
@@ -24,7 +23,7 @@ from verifiers.bounds import (
     linear_bounds,
     parallel_relaxation,
 )
-from verifiers.intervals import Interval, cos, sin, tan
+from verifiers.intervals import Interval, cos, interval_namespace, sin, tan
 
 ACTIVATIONS = [nn.ReLU, nn.Tanh, nn.Sigmoid, nn.Softplus]
 
@@ -173,7 +172,7 @@ def test_interval_arithmetic_is_sound(a, w, b, v, seed):
     g = torch.Generator().manual_seed(seed)
     xs = a + w * torch.rand(500, generator=g, dtype=torch.float64)
     ys = b + v * torch.rand(500, generator=g, dtype=torch.float64)
-    ivx = namespace("interval")
+    ivx = interval_namespace()
     assert torch.all((x + y).contains(xs + ys))
     assert torch.all((x - y).contains(xs - ys))
     assert torch.all((x * y).contains(xs * ys))
@@ -195,7 +194,7 @@ def test_parking_interval_successors_contain_every_sampled_successor(parking):
     a_centre, a_radius = rng.uniform(-1.5, 1.5, size=(n, 2)), rng.uniform(0, 0.5, size=(n, 2))
     states = Interval(torch.tensor(centre - radius), torch.tensor(centre + radius))
     actions = Interval(torch.tensor(a_centre - a_radius), torch.tensor(a_centre + a_radius))
-    box = parking.step(states, actions, xp=namespace("interval"))
+    box = parking.step(states, actions, xp=interval_namespace())
     s = centre[:, None] - radius[:, None] + 2 * radius[:, None] * rng.uniform(size=(n, 500, 4))
     a = a_centre[:, None] - a_radius[:, None] + 2 * a_radius[:, None] * rng.uniform(size=(n, 500, 2))
     nxt = parking.step(s, a)  # the numpy step: the same one definition

@@ -2,7 +2,7 @@
 
 A network here is a stack of ``nn.Linear`` layers and elementwise activations
 (``nn.ReLU``, ``nn.Tanh``, ``nn.Sigmoid``, ``nn.Softplus``), plus the fixed
-``ElementwiseAffine`` of this module (input normalization, output scaling) and
+``ElementwiseAffine`` of ``certify.certificates.networks`` (input normalization, output scaling) and
 ``QuadraticFeatures`` (the quadratic basis of convex certificates: 1, z, z_k z_l;
 McCormick planes for products, tangent and chord for squares), given
 as an ``nn.Sequential`` (nested ones are flattened) or a list of layers. Inputs
@@ -32,22 +32,12 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from certify.certificates.networks import ElementwiseAffine, QuadraticFeatures  # the fixed layers live with the models
+
 EPS64 = float(torch.finfo(torch.float64).eps)
 ROUNDING = 64 * EPS64
 """Relative outward widening applied to each relaxation offset and each final bound."""
 TINY = 1e-300
-
-
-class ElementwiseAffine(nn.Module):
-    """y = scale * x + shift, elementwise with fixed (non-trainable) scale and shift: normalizations and heads."""
-
-    def __init__(self, scale: torch.Tensor | Sequence[float] | float, shift: torch.Tensor | Sequence[float] | float):
-        super().__init__()
-        self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float64).reshape(-1))
-        self.register_buffer("shift", torch.as_tensor(shift, dtype=torch.float64).reshape(-1))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x * self.scale.to(x.dtype) + self.shift.to(x.dtype)
 
 
 # --- the internal form of a network: affine maps and elementwise activations -----------------------
@@ -102,21 +92,6 @@ class QuadraticOp:
 
 
 Op = AffineOp | ActivationOp | QuadraticOp
-
-
-class QuadraticFeatures(nn.Module):
-    """(1, z, z_k z_l for k <= l): the quadratic basis of convex certificates, as a boundable layer."""
-
-    def __init__(self, n_in: int):
-        super().__init__()
-        from itertools import combinations_with_replacement
-
-        self.n_in = int(n_in)
-        self.pairs = tuple(combinations_with_replacement(range(self.n_in), 2))
-
-    def forward(self, z: torch.Tensor) -> torch.Tensor:
-        prods = [z[..., k] * z[..., m] for k, m in self.pairs]
-        return torch.cat([torch.ones_like(z[..., :1]), z, torch.stack(prods, -1)], -1)
 
 
 def _tanh_critical(k: torch.Tensor) -> torch.Tensor:

@@ -4,9 +4,12 @@ The certificate is seen through a small protocol, ``BoundableCertificate``:
 ``layers(i)`` is C(., i) as a feed-forward stack over *raw states* (input
 normalization as an affine layer first, the parameterization's output transform
 last, all of them layers ``verifiers.bounds`` can bound), and ``eps(i)`` the
-margin. ``LayeredCertificate`` implements it from two callables; the adapter for
-the project's MLP certificates (``certify.certificates.Certificate``) is
-``from_certificate``.
+margin. ``LayeredCertificate`` implements it from two callables; the one adapter
+for the project's certificates, neural MLP (``certify.certificates.Certificate``)
+and convex (``certify.certificates.ConvexCertificate``), is ``from_certificate``:
+each certificate gives its input map and the boundable layers after it, so
+nothing here knows a parameterization. The margins are ``certify.conditions``'s
+``decrease_margin`` and ``boundary_margin`` applied to bounds of C.
 
 What chooses the action (``ActionSource``): ``FixedAction`` (a trajectory's or a
 planner's recorded action) or ``NetworkPolicy`` (a torch MLP of the state, e.g.
@@ -47,11 +50,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from certify.conditions import boundary_margin, decrease_margin
 from verifiers.affine_forms import AffineForm, affine_namespace, constant_forms, from_box
 from verifiers.bounds import (
     BOUND_METHODS,
     ROUNDING,
-    ElementwiseAffine,
     LinearBounds,
     compile_network,
     evaluate,
@@ -261,7 +264,7 @@ class DecreaseCondition:
         then, (_, c_then) = linear_bounds(ops, n_lo, n_hi)
         if self.bounds == "crown":
             c_then = torch.minimum(c_then, BOUND_METHODS["ibp"](ops, n_lo, n_hi)[1])
-        decoupled = c_now[:, 0] - c_then[:, 0] - self.eps
+        decoupled = decrease_margin(c_now[:, 0], c_then[:, 0], self.eps)
         coupled = self._coupled(now, then, forms, low, high)
         ok = finite & torch.isfinite(forms.gens).flatten(1).all(-1) & torch.isfinite(forms.err).all(-1)
         coupled = torch.where(ok, coupled, torch.full_like(coupled, -float("inf")))
@@ -306,7 +309,7 @@ class DecreaseCondition:
         n_lo = torch.where(finite[:, None], nxt.lo, low)
         n_hi = torch.where(finite[:, None], nxt.hi, high)
         c_hi = BOUND_METHODS[self.bounds](self.cert.ops(self.task), n_lo, n_hi)[1][:, 0]
-        return torch.where(finite, c_lo - c_hi - self.eps, torch.full_like(c_lo, -float("inf")))
+        return torch.where(finite, decrease_margin(c_lo, c_hi, self.eps), torch.full_like(c_lo, -float("inf")))
 
     def vacuous(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
         if self.goal is None:
@@ -317,13 +320,14 @@ class DecreaseCondition:
     def surrogate(self, states: torch.Tensor) -> torch.Tensor:
         a = self.policy.torch_actions(states)
         nxt = self.model.step(states, a, xp=_torch_namespace())
-        return self.cert.torch_values(states, self.task) - self.cert.torch_values(nxt, self.task) - self.eps
+        return decrease_margin(self.cert.torch_values(states, self.task), self.cert.torch_values(nxt, self.task),
+                               self.eps)
 
     def check(self, states: np.ndarray) -> np.ndarray:
         """g in float64 through the model's numpy step; NaN where s or f(s) lies in G_i."""
         s = np.asarray(states, dtype=np.float64)
         nxt = self.model.step(s, self.model.clip_action(self.policy.numpy_actions(s)))
-        g = self.cert.values(s, self.task) - self.cert.values(nxt, self.task) - self.eps
+        g = decrease_margin(self.cert.values(s, self.task), self.cert.values(nxt, self.task), self.eps)
         inside = _goal_contains(self.goal, s) | _goal_contains(self.goal, nxt)
         return np.where(inside, np.nan, g)
 
@@ -356,12 +360,13 @@ def boundary(cert: BoundableCertificate, i: int, state_dim: int, bounds: str = "
     bound = BOUND_METHODS[bounds]
 
     def lower(lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
-        return bound(c.ops(i), lo[:, :d], hi[:, :d])[0][:, 0] - bound(c.ops(i + 1), lo[:, d:], hi[:, d:])[1][:, 0]
+        return boundary_margin(bound(c.ops(i), lo[:, :d], hi[:, :d])[0][:, 0],
+                               bound(c.ops(i + 1), lo[:, d:], hi[:, d:])[1][:, 0])
 
     return BoxProperty(
         lower_bound=lower,
-        surrogate=lambda x: c.torch_values(x[:, :d], i) - c.torch_values(x[:, d:], i + 1),
-        check=lambda x: c.values(np.asarray(x)[:, :d], i) - c.values(np.asarray(x)[:, d:], i + 1),
+        surrogate=lambda x: boundary_margin(c.torch_values(x[:, :d], i), c.torch_values(x[:, d:], i + 1)),
+        check=lambda x: boundary_margin(c.values(np.asarray(x)[:, :d], i), c.values(np.asarray(x)[:, d:], i + 1)),
         strict=True, name=f"condition 3 (tasks {i} -> {i + 1})")
 
 
@@ -397,52 +402,44 @@ def check_affine(fn: Callable[[np.ndarray], np.ndarray], layer: nn.Linear, low: 
     return bool(np.all(np.abs(ref - lin) <= tol * (1.0 + np.abs(ref))))
 
 
-def from_certificate(cert: Any) -> LayeredCertificate:
-    """Adapter: a ``certify.certificates.Certificate`` with an MLP network as a ``LayeredCertificate``.
+class LayerSource(Protocol):
+    """What a certificate gives region verification (``Certificate`` and ``ConvexCertificate`` have it)."""
 
-    C(., i) = head(body(normalize(relative(s, i)))): the input map (task-relative
-    coordinates, the task index feature, z-scoring) read off as an affine layer in
-    float64, the MLP's ``body``, and the parameterization's head: for ``structured``
-    Sigmoid then ElementwiseAffine(gap (1 - 2 delta), x_{i+1} + gap delta); for ``paper``
-    Softplus. An LSTM certificate's value depends on the history: region verification
-    does not apply to it (ValueError).
+    state_dim: int | None
+
+    def input_map(self, i: int) -> Callable[[np.ndarray], np.ndarray]:
+        """states (n, d) -> the inputs of ``head_layers(i)`` (float64; affine where verification uses it)."""
+
+    def head_layers(self, i: int) -> list[nn.Module]:
+        """C(., i) after the input map, as boundable layers (ValueError where the certificate has none)."""
+
+    def eps(self, i: int) -> float: ...
+
+
+def from_certificate(cert: LayerSource) -> LayeredCertificate:
+    """Adapter: a certificate (neural MLP or convex) as a ``LayeredCertificate``.
+
+    C(., i) = head_layers(i)(input_map(i)(s)): the input map read off as an affine layer in float64
+    (task-relative coordinates, the task index feature, z-scoring; valid on boxes where it is affine,
+    ``domain_check``), then the certificate's own layers (for an MLP its body and its parameterization's
+    head). Witnesses are re-checked through the real input map. A certificate without layers (an LSTM,
+    whose value depends on the history) raises ValueError.
     """
-    from certify.certificates.features import raw_features
-
-    if getattr(cert.network, "sequential", False) or not hasattr(cert.network, "body"):
-        raise ValueError(f"region verification covers MLP certificates only (a {cert.kind} certificate's value "
-                         "depends on the states before it in its sequence)")
-    features, family = cert.features, cert.family
-    mean, scale = np.asarray(features.mean), np.asarray(features.scale)
-
-    def input_map(i: int) -> Callable[[np.ndarray], np.ndarray]:
-        def fn(states: np.ndarray) -> np.ndarray:
-            raw = raw_features(states, np.full(len(states), i, dtype=np.int64), family,
-                               features.use_relative, features.use_index)
-            return (raw - mean) / scale
-        return fn
-
-    def head(i: int) -> list[nn.Module]:
-        if cert.param == "structured":
-            from certify.certificates.models import DELTA
-
-            low = 1.0 / (2.0 + i)
-            gap = 1.0 / ((1.0 + i) * (2.0 + i))
-            return [nn.Sigmoid(), ElementwiseAffine([gap * (1.0 - 2.0 * DELTA)], [low + gap * DELTA])]
-        if cert.param == "paper":
-            return [nn.Softplus()]
-        raise ValueError(f"no bound head for the certificate parameterization {cert.param!r}")
+    if cert.state_dim is None:
+        raise ValueError("region verification of this certificate needs its state dimension")
+    d = int(cert.state_dim)
+    cert.head_layers(0)  # refuse certificates without layers now, not at the first box
 
     def layers(i: int) -> list[nn.Module]:
-        return [affine_layer(input_map(i), features.state_dim), *cert.network.body, *head(i)]
+        return [affine_layer(cert.input_map(i), d), *cert.head_layers(i)]
 
     def reference(states: np.ndarray, i: int) -> np.ndarray:
-        ops = compile_network([*cert.network.body, *head(i)])
+        ops = compile_network(cert.head_layers(i))
         with torch.no_grad():
-            return evaluate(ops, torch.as_tensor(input_map(i)(states)))[:, 0].numpy()
+            return evaluate(ops, torch.as_tensor(cert.input_map(i)(states)))[:, 0].numpy()
 
     def domain_check(low: np.ndarray, high: np.ndarray, i: int) -> bool:
-        fn = input_map(i)
-        return check_affine(fn, affine_layer(fn, features.state_dim), low, high)
+        fn = cert.input_map(i)
+        return check_affine(fn, affine_layer(fn, d), low, high)
 
     return LayeredCertificate(layers, cert.eps, reference, domain_check)

@@ -11,8 +11,9 @@ state (one batched forward pass) and then, with array operations only:
   violated where margin <= 0; eps_i comes from the certificate's rule (the task's
   horizon), never from the trajectory;
 - condition 3 (decrease across tasks): a trajectory set holds separate episodes,
-  so the task sequence is formed by episode number (a trajectory's rank among
-  those of its task, in set order): for every trajectory of task i+1 with episode
+  so the task sequence is formed by episode number (the one the set records in
+  ``meta["episode_of"]``, else a trajectory's rank among those of its task, in set
+  order; ``certify.conditions.episode_numbers``): for every trajectory of task i+1 with episode
   e, and the trajectory of task i with the same episode e if the set has one,
   margin C(last state of the task-i trajectory, i) - C(first state of the
   task-(i+1) trajectory, i+1), violated where margin <= 0 (the definition's
@@ -38,6 +39,9 @@ zero violations: each of its steps made certificate progress.
 For the ``structured`` certificate conditions 1 and 3 hold by construction
 (x_{i+1} < C(s, i) < x_i); ``check`` asserts this bound on every state and
 raises if it ever fails.
+
+The margins, the checked transitions and the pairing are ``certify.conditions``'s,
+shared with certificate training and the formal verifiers.
 """
 
 from __future__ import annotations
@@ -50,7 +54,14 @@ from typing import Protocol
 import numpy as np
 
 from certify.certificates.models import Certificate, CertificateError
-from certify.certificates.networks import episode_numbers
+from certify.conditions import (
+    boundary_margin,
+    boundary_pairs,
+    decrease_margin,
+    decrease_transitions,
+    episode_numbers,
+    violated,
+)
 from certify.tasks import TaskFamily
 from certify.trajectories import TrajectorySet
 
@@ -141,11 +152,11 @@ class CheckResult:
     @cached_property
     def violated2(self) -> np.ndarray:
         """Condition-2 violation of every recorded transition (False where not checked; absorbing steps apart)."""
-        return self.checked2 & ~(self.margin2 > 0)
+        return self.checked2 & violated(self.margin2)
 
     @cached_property
     def violated3(self) -> np.ndarray:
-        return ~(self.margin3 > 0)
+        return violated(self.margin3)
 
     # --- per trajectory -------------------------------------------------------------------
     @property
@@ -160,7 +171,7 @@ class CheckResult:
         k = len(self.ts)
         return (np.bincount(self.traj2[self.violated2], minlength=k)
                 + np.bincount(self.to3[self.violated3], minlength=k)
-                + np.bincount(self.absorbed[~(self.margin_absorbed > 0)], minlength=k))
+                + np.bincount(self.absorbed[violated(self.margin_absorbed)], minlength=k))
 
     @property
     def trajectory_violation_pct(self) -> np.ndarray:
@@ -175,7 +186,7 @@ class CheckResult:
     # --- totals ---------------------------------------------------------------------------
     def count(self, condition: int) -> int:
         if condition == 2:
-            return int(self.violated2.sum()) + int(np.sum(~(self.margin_absorbed > 0)))
+            return int(self.violated2.sum()) + int(np.sum(violated(self.margin_absorbed)))
         return {1: int(self.violated1.sum()), 3: int(self.violated3.sum())}[condition]
 
     @property
@@ -245,21 +256,6 @@ class CheckResult:
         }
 
 
-def condition3_pairs_by_episode(ts: TrajectorySet, episode: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(from, to) trajectory indices: to = a task-(i+1) trajectory, from = the task-i trajectory of the same episode."""
-    if len(ts) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    width = int(episode.max()) + 1
-    key = ts.task_index * width + episode
-    order = np.argsort(key, kind="stable")
-    want = (ts.task_index - 1) * width + episode
-    pos = np.searchsorted(key[order], want)
-    pos = np.minimum(pos, len(order) - 1)
-    found = (ts.task_index >= 1) & (key[order][pos] == want)
-    to = np.flatnonzero(found)
-    return order[pos[found]], to
-
-
 def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFamily | None = None,
           threshold: float = 10.0, feed: str | None = None,
           unsafe: Callable[[np.ndarray], np.ndarray] | None = None) -> CheckResult:
@@ -289,23 +285,23 @@ def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFa
                                    f"({lo[j]!r}, {hi[j]!r}); conditions 1 and 3 no longer hold by construction")
     violated1 = ~(values >= 0)
 
-    state2, traj2 = ts.transition_index()
-    checked2 = ~ts.goal_mask[state2] & ~ts.goal_mask[state2 + 1]
+    state2, traj2, checked2 = decrease_transitions(ts)
     eps_traj = cert.eps_of(ts.task_index)
     eps2 = eps_traj[traj2]  # per trajectory, then per transition
-    margin2 = np.where(checked2, values[state2] - values[state2 + 1] - eps2, np.nan)
+    margin2 = np.where(checked2, decrease_margin(values[state2], values[state2 + 1], eps2), np.nan)
 
     episode = episode_numbers(ts)
-    from3, to3 = condition3_pairs_by_episode(ts, episode)
+    pairs = boundary_pairs(ts, episode)
+    from3, to3, last3, first3 = pairs.from_traj, pairs.to_traj, pairs.last_state, pairs.first_state
+    margin3 = boundary_margin(values[last3], values[first3])
     so = ts.state_offsets
-    last3, first3 = so[from3 + 1] - 1, so[to3]
-    margin3 = values[last3] - values[first3]
 
     absorbed = np.zeros(0, np.int64)
     if unsafe is not None and len(ts):
         last = so[1:] - 1
         absorbed = np.flatnonzero(np.asarray(unsafe(ts.states[last]), dtype=bool) & ~ts.goal_mask[last])
-    margin_absorbed = values[so[absorbed + 1] - 1] - values[so[absorbed + 1] - 1] - eps_traj[absorbed]
+    at = values[so[absorbed + 1] - 1]
+    margin_absorbed = decrease_margin(at, at, eps_traj[absorbed])  # the absorbing step (s_T, s_T)
 
     result = CheckResult(ts=ts, certificate_kind=cert.kind, threshold=float(threshold), values=values,
                          violated1=violated1, state2=state2, traj2=traj2, checked2=checked2, eps2=eps2,
@@ -329,7 +325,7 @@ def per_task(r: CheckResult, family: TaskFamily) -> list[TaskCheck]:
     n_traj = np.bincount(slot, minlength=m)
     n_solved = np.bincount(slot, weights=ts.solved, minlength=m).astype(int)
     t2 = slot[r.traj2]
-    absorbed_violated = r.absorbed[~(r.margin_absorbed > 0)]
+    absorbed_violated = r.absorbed[violated(r.margin_absorbed)]
     checks = (np.bincount(t2[r.checked2], minlength=m) + np.bincount(slot[r.to3], minlength=m)
               + np.bincount(slot[r.absorbed], minlength=m))
     v1 = np.bincount(np.repeat(slot, ts.lengths)[r.violated1], minlength=m)

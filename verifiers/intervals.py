@@ -10,7 +10,7 @@ for library functions), and sin/cos/tan are bounded on arbitrary-width intervals
 an unbounded result). Interval arithmetic ignores correlations between operands
 (x - x is [lo - hi, hi - lo]), so bounds are sound but widen with the box.
 
-With ``namespace("interval")`` (see ``certify.arrays``) an environment's one
+With ``interval_namespace()`` (passed as ``xp``; ``certify.arrays`` does not know it) an environment's one
 dynamics definition ``step(state, action, xp)`` maps a box of states and a box of
 actions to a box containing every successor state.
 """

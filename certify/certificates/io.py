@@ -7,6 +7,10 @@ input normalization, the margin rule and eps per task of the family's default
 tasks, the environment name and family parameters (``certify.make_model(env,
 **params).family()`` rebuilds the family), the training configuration and log.
 A certificate is identified by the sha256 of its file.
+
+This module writes and reads the file format only; building a ``Certificate``
+from it is ``certify.certificates.loading`` (so ``models`` can save through
+this module without an import cycle).
 """
 
 from __future__ import annotations
@@ -14,21 +18,19 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import Any
 
 import torch
 
-from certify.certificates.features import FeatureMap
-from certify.certificates.margins import MarginRule
-from certify.certificates.models import Certificate, CertificateError, parameterization
-from certify.certificates.networks import build_network
+from certify.certificates.errors import CertificateError
 from certify.files import atomic_path, sha256_file
-from certify.tasks import TaskFamily
 
 FORMAT = "certify-certificate"
 VERSION = 1
 
 
-def header_of(cert: Certificate) -> dict:
+def header_of(cert: Any) -> dict:
+    """The JSON header of a ``Certificate``."""
     net = cert.network
     if cert.model == "mlp":
         linears = [m for m in net.body if isinstance(m, torch.nn.Linear)]
@@ -53,7 +55,7 @@ def header_of(cert: Certificate) -> dict:
     }
 
 
-def save_certificate(cert: Certificate, path: str | os.PathLike) -> Path:
+def save_certificate(cert: Any, path: str | os.PathLike) -> Path:
     """Write ``cert`` to ``path`` atomically (temporary file, then rename)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -72,10 +74,7 @@ def read_header(path: str | os.PathLike) -> tuple[dict, dict]:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # pickle refused by weights_only, zip errors, truncated files
-        # torch's own messages run to paragraphs of advice; the first sentence says what failed
-        first = str(e).splitlines()[0].split(". ")[0][:120] if str(e) else ""
-        why = f"{type(e).__name__}: {first}" if first else type(e).__name__
-        raise CertificateError(f"{path}: not a certificate file ({why})") from None
+        raise CertificateError(f"{path}: not a certificate file ({first_sentence(e)})") from None
     if not isinstance(payload, dict) or "header" not in payload or "state_dict" not in payload:
         raise CertificateError(f"{path}: not a certificate file (no header/state_dict)")
     try:
@@ -94,32 +93,10 @@ def read_header(path: str | os.PathLike) -> tuple[dict, dict]:
     return header, payload["state_dict"]
 
 
-def load_certificate(path: str | os.PathLike, family: TaskFamily | None = None) -> Certificate:
-    """Load a certificate; the family is rebuilt from the header's env and parameters unless given."""
-    header, state = read_header(path)
-    try:
-        if family is None:
-            env = header.get("env")
-            if not env:
-                raise CertificateError(f"{path}: the certificate names no environment; pass its task family")
-            from certify.envs import make_model
-
-            family = make_model(env, **(header["family"].get("params") or {})).family()
-        parameterization(header["param"])
-        sizes = header["sizes"]
-        net = build_network(header["model"], int(sizes["input_dim"]), int(sizes["hidden"]), int(sizes["layers"]))
-        net.load_state_dict(state, strict=True)
-        return Certificate(net, header["model"], header["param"], FeatureMap.from_dict(header["features"]),
-                           MarginRule.from_dict(header["margins"]), family, feed=header.get("feed", "single"),
-                           env=header.get("env"), family_params=dict(header["family"].get("params") or {}),
-                           training=header.get("training") or {})
-    except CertificateError:
-        raise
-    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
-        # torch's own messages run to paragraphs of advice; the first sentence says what failed
-        first = str(e).splitlines()[0].split(". ")[0][:120] if str(e) else ""
-        why = f"{type(e).__name__}: {first}" if first else type(e).__name__
-        raise CertificateError(f"{path}: malformed certificate ({why})") from None
+def first_sentence(e: BaseException) -> str:
+    """``Type: first sentence`` of an exception (torch's own messages run to paragraphs of advice)."""
+    first = str(e).splitlines()[0].split(". ")[0][:120] if str(e) else ""
+    return f"{type(e).__name__}: {first}" if first else type(e).__name__
 
 
 def certificate_sha256(path: str | os.PathLike) -> str:

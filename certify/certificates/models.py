@@ -3,7 +3,7 @@
 Parameterizations (``PARAMETERIZATIONS``):
 
 - ``structured`` (default): C(s, i) = x_{i+1} + (x_i - x_{i+1}) V(s, i), with the
-  fixed levels x_i = 1/(1+i) of ``MarginRule`` and a learned progress
+  fixed levels x_i = 1/(1+i) of ``certify.conditions`` and a learned progress
   V = delta + (1 - 2 delta) sigmoid(net) in (0, 1) (delta = 1e-6, computed in
   float64, so V never rounds to 0 or 1). Then x_{i+1} < C(s, i) < x_i for every
   state: condition 1 (C >= 0) and condition 3 (C(s, i) > x_{i+1} > C(t, i+1))
@@ -38,10 +38,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from certify.certificates.features import FeatureMap
-from certify.certificates.margins import MarginRule
-from certify.certificates.networks import FEEDS, sequence_layouts
-from certify.errors import CertifyError, UnknownNameError
+from certify.certificates.errors import CertificateError
+from certify.certificates.features import FeatureMap, raw_features
+from certify.certificates.io import save_certificate
+from certify.certificates.networks import FEEDS, ElementwiseAffine, sequence_layouts
+from certify.conditions import MarginRule, eps_of_tasks, level_gap, structured_range, structured_value
+from certify.errors import UnknownNameError
 from certify.tasks import TaskFamily
 from certify.trajectories import TrajectorySet
 
@@ -50,10 +52,6 @@ DELTA = 1e-6
 
 CHUNK = 1 << 16
 """States per forward-pass block of an MLP certificate (bounded memory for large sets, cache-friendly)."""
-
-
-class CertificateError(CertifyError, ValueError):
-    """A certificate cannot be built, trained, loaded or applied to the given data."""
 
 
 class Parameterization(Protocol):
@@ -72,6 +70,12 @@ class Parameterization(Protocol):
     def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
         """Per-task divisor of the hinge terms (so tasks weigh alike in the loss)."""
 
+    def head(self, i: int) -> list[nn.Module]:
+        """``transform`` for task i as layers ``verifiers.bounds`` can bound (float64): network output -> C."""
+
+    def value_range(self, task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """Exclusive (lower, upper) bounds of C per task index that hold by construction, or None."""
+
 
 @dataclass(frozen=True)
 class Structured:
@@ -85,13 +89,20 @@ class Structured:
         return DELTA + (1.0 - 2.0 * DELTA) * torch.sigmoid(out)
 
     def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule) -> torch.Tensor:
-        i = task.to(out.dtype)
-        low = 1.0 / (2.0 + i)
-        gap = 1.0 / ((1.0 + i) * (2.0 + i))
-        return low + gap * self.progress(out)
+        # the levels are the rule's (certify.conditions); the rule has no other say in C
+        return structured_value(self.progress(out), task.to(out.dtype))
 
     def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
         return np.asarray(rule.level_gap(task), dtype=np.float64)
+
+    def head(self, i: int) -> list[nn.Module]:
+        # sigmoid, then V's squeeze and the levels folded into one affine map
+        gap = level_gap(float(i))
+        low = structured_value(0.0, float(i))
+        return [nn.Sigmoid(), ElementwiseAffine([gap * (1.0 - 2.0 * DELTA)], [low + gap * DELTA])]
+
+    def value_range(self, task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        return structured_range(task_index)
 
 
 @dataclass(frozen=True)
@@ -107,6 +118,12 @@ class Paper:
 
     def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
         return np.ones(np.shape(task), dtype=np.float64)
+
+    def head(self, i: int) -> list[nn.Module]:
+        return [nn.Softplus()]
+
+    def value_range(self, task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        return None
 
 
 PARAMETERIZATIONS: dict[str, Parameterization] = {"structured": Structured(), "paper": Paper()}
@@ -175,15 +192,11 @@ class Certificate:
 
     def eps_of(self, task_index: np.ndarray) -> np.ndarray:
         """eps_i for an array of task indices (vectorized over the distinct tasks)."""
-        task_index = np.asarray(task_index, dtype=np.int64)
-        uniq, inv = np.unique(task_index, return_inverse=True)
-        return np.array([self.eps(int(i)) for i in uniq], dtype=np.float64)[inv.reshape(task_index.shape)]
+        return eps_of_tasks(self.eps, task_index)
 
     def bounds(self, task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """(lower, upper) exclusive bounds of C for each task index, if the parameterization has them."""
-        if self.param != "structured":
-            return None
-        return self.margins.level(np.asarray(task_index) + 1), self.margins.level(task_index)
+        return self.parameterization.value_range(task_index)
 
     def eps_table(self, indices: list[int] | None = None) -> dict[str, float]:
         """eps per task ("0": eps_0, ...), for the family's tasks 0..n_tasks-1 unless given."""
@@ -237,9 +250,28 @@ class Certificate:
         res[order] = vals
         return res
 
+    # --- region verification (what ``verifiers.box_conditions.from_certificate`` needs) --------------------------
+    def input_map(self, i: int):
+        """states (n, d) -> the network's normalized inputs for task i (float64 numpy; affine on boxes that stay
+        within one branch of the family's relative-coordinate map)."""
+        features, family = self.features, self.family
+        mean, scale = np.asarray(features.mean), np.asarray(features.scale)
+
+        def fn(states: np.ndarray) -> np.ndarray:
+            raw = raw_features(states, np.full(len(states), i, dtype=np.int64), family,
+                               features.use_relative, features.use_index)
+            return (raw - mean) / scale
+        return fn
+
+    def head_layers(self, i: int) -> list[nn.Module]:
+        """C(., i) after ``input_map(i)`` as boundable layers: the MLP's body, then the parameterization's head.
+        An LSTM's value depends on the states before it: ValueError."""
+        if getattr(self.network, "sequential", False) or not hasattr(self.network, "body"):
+            raise ValueError(f"region verification covers MLP certificates only (a {self.kind} certificate's value "
+                             "depends on the states before it in its sequence)")
+        return [*self.network.body, *self.parameterization.head(int(i))]
+
     # --- files ------------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
         """Write the certificate (state dict + JSON header), atomically; see ``certify.certificates.io``."""
-        from certify.certificates.io import save_certificate
-
         return save_certificate(self, path)

@@ -15,15 +15,42 @@ state (a logit for the ``structured`` progress, a pre-softplus value for the
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from itertools import combinations_with_replacement
 
 import numpy as np
 import torch
 from torch import nn
 
+from certify.conditions import episode_numbers
 from certify.errors import UnknownNameError
 from certify.trajectories import TrajectorySet
+
+
+class ElementwiseAffine(nn.Module):
+    """y = scale * x + shift, elementwise with fixed (non-trainable) scale and shift: normalizations and heads."""
+
+    def __init__(self, scale: torch.Tensor | Sequence[float] | float, shift: torch.Tensor | Sequence[float] | float):
+        super().__init__()
+        self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float64).reshape(-1))
+        self.register_buffer("shift", torch.as_tensor(shift, dtype=torch.float64).reshape(-1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.scale.to(x.dtype) + self.shift.to(x.dtype)
+
+
+class QuadraticFeatures(nn.Module):
+    """(1, z, z_k z_l for k <= l): the quadratic basis of convex certificates, as a layer bounds can propagate."""
+
+    def __init__(self, n_in: int):
+        super().__init__()
+        self.n_in = int(n_in)
+        self.pairs = tuple(combinations_with_replacement(range(self.n_in), 2))
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        prods = [z[..., k] * z[..., m] for k, m in self.pairs]
+        return torch.cat([torch.ones_like(z[..., :1]), z, torch.stack(prods, -1)], -1)
 
 
 class MLPNet(nn.Module):
@@ -159,12 +186,3 @@ def sequence_layouts(ts: TrajectorySet, feed: str = "single", max_states: int = 
         ks = ks[np.argsort(ts.task_index[ks], kind="stable")]
         chains.append(np.concatenate([np.arange(starts[k], starts[k] + ts.lengths[k]) for k in ks]))
     return [SequenceLayout.from_sequences(chains)] if chains else []
-
-
-def episode_numbers(ts: TrajectorySet) -> np.ndarray:
-    """Episode number of each trajectory: its rank among the trajectories of its task, in set order."""
-    episode = np.zeros(len(ts), dtype=np.int64)
-    for i in np.unique(ts.task_index):
-        ks = np.flatnonzero(ts.task_index == i)
-        episode[ks] = np.arange(ks.size)
-    return episode

@@ -9,15 +9,19 @@ Loss (one full-batch gradient step per epoch; the training sets are small):
   max(0, V_{j+1} + (1 + slack) epsV_i - V_j) and every task weighs alike; the
   paper parameterization uses w_i = 1, the paper's loss up to the mean);
 - condition 3 (``paper`` only; ``structured`` has it by construction): mean over
-  pairs (s, t) of a last state s of a task-i training trajectory and a first state t
-  of a task-(i+1) training trajectory of max(0, C(t, i+1) + m_i - C(s, i)): the
+  the checker's condition-3 pairs (``certify.conditions.boundary_pairs``: the last
+  state s of a task-i training trajectory and the first state t of the task-(i+1)
+  trajectory of the same episode) of max(0, C(t, i+1) + m_i - C(s, i)): the
   paper's sum over s in G_i and t ~ eta_{i+1}, with t taken from the training data.
+
+The margins are ``certify.conditions.decrease_margin`` / ``boundary_margin``, the
+very functions the checker and the verifiers evaluate.
 
 Training stops at the first epoch (after ``min_steps``) at which every training
 transition has a margin of at least ``stop_margin`` eps_i (and every training
 condition-3 pair is decreasing, in ``paper`` mode), or at ``max_steps``. The
-reported training violations are recounted afterwards by the evaluation path
-at the required margin eps_i (margin <= 0 is a violation), exactly as the checker counts them.
+reported training violations are counted afterwards by the empirical checker's
+counting (``count_training_violations``) at the required margin eps_i.
 """
 
 from __future__ import annotations
@@ -30,9 +34,16 @@ import numpy as np
 import torch
 
 from certify.certificates.features import FeatureMap
-from certify.certificates.margins import MarginRule
 from certify.certificates.models import Certificate, CertificateError, parameterization
 from certify.certificates.networks import build_network, network_spec, sequence_layouts
+from certify.conditions import (
+    MarginRule,
+    boundary_margin,
+    boundary_pairs,
+    decrease_margin,
+    decrease_transitions,
+    violated,
+)
 from certify.options import from_kwargs
 from certify.tasks import TaskFamily
 from certify.trajectories import TrajectorySet
@@ -169,22 +180,6 @@ def refuse_unsolved(ts: TrajectorySet) -> None:
                                f"trajectory {names}{more}")
 
 
-def condition3_pairs(ts: TrajectorySet) -> tuple[np.ndarray, np.ndarray]:
-    """All (last state of a task-i trajectory, first state of a task-(i+1) trajectory) flat index pairs."""
-    so = ts.state_offsets
-    last, first = [], []
-    for i in np.unique(ts.task_index):
-        a = np.flatnonzero(ts.task_index == i)
-        b = np.flatnonzero(ts.task_index == i + 1)
-        if a.size and b.size:
-            la, fb = np.meshgrid(so[a + 1] - 1, so[b], indexing="ij")
-            last.append(la.ravel())
-            first.append(fb.ravel())
-    if not last:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return np.concatenate(last), np.concatenate(first)
-
-
 def train_certificate(ts: TrajectorySet, family: TaskFamily, model: str = "mlp", param: str = "structured",
                       seed: int = 0, **config) -> tuple[Certificate, TrainingLog]:
     """Train a certificate on trajectories that solve their (training) tasks.
@@ -221,13 +216,16 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
                        family_params=dict(meta.get("params") or {}))
 
     # --- the training data, as index arrays ---
-    first, traj = ts.transition_index()
-    keep = ~ts.goal_mask[first] & ~ts.goal_mask[first + 1]
+    first, traj, keep = decrease_transitions(ts)
     first, traj = first[keep], traj[keep]
     tr_task = ts.task_index[traj]
     eps2 = cert.eps_of(tr_task)
     w2 = par.loss_scale(tr_task, rule)
-    last3, first3 = condition3_pairs(ts) if 3 not in par.by_construction else (np.zeros(0, np.int64),) * 2
+    if 3 in par.by_construction:
+        last3, first3 = np.zeros(0, np.int64), np.zeros(0, np.int64)
+    else:
+        pairs = boundary_pairs(ts)
+        last3, first3 = pairs.last_state, pairs.first_state
     c3_task = task_of_state[last3]
     eps3 = cert.eps_of(c3_task) if c3_task.size else np.zeros(0)
     w3 = par.loss_scale(c3_task, rule)
@@ -258,11 +256,11 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
         torch.manual_seed(seed)
         for step in range(cfg.max_steps + 1):
             c = par.transform(forward().to(torch.float64), task_t, rule)
-            d2 = c[t_first] - c[t_next] - t_eps2          # condition-2 margins at eps_i
+            d2 = decrease_margin(c[t_first], c[t_next], t_eps2)          # condition-2 margins at eps_i
             loss = torch.relu(cfg.slack * t_eps2 - d2).div(t_w2).mean() if d2.numel() else c.sum() * 0
             ok = bool((d2 > cfg.stop_margin * t_eps2).all())
             if t_last3.numel():
-                d3 = c[t_last3] - c[t_first3]
+                d3 = boundary_margin(c[t_last3], c[t_first3])
                 loss = loss + torch.relu((1 + cfg.slack) * t_eps3 - d3).div(t_w3).mean()
                 ok = ok and bool((d3 > cfg.stop_margin * t_eps3).all())
             log.loss.append(float(loss.detach()))
@@ -281,11 +279,14 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
 
 
 def count_training_violations(cert: Certificate, ts: TrajectorySet) -> int:
-    """Violations of conditions 2 (and 3 for non-structured certificates) on the training set, the checker's rule."""
+    """Violations of conditions 2 and 3 on the training set, counted as the empirical checker counts them.
+
+    The same ``certify.conditions`` functions as ``verifiers.empirical.check`` (which the model layer does not
+    import): the checked transitions, the episode pairing, the margins and margin <= 0 as the violation.
+    """
     c = cert.values(ts)
-    first, traj = ts.transition_index()
-    keep = ~ts.goal_mask[first] & ~ts.goal_mask[first + 1]
-    first, traj = first[keep], traj[keep]
-    n = int(np.sum(c[first] - c[first + 1] - cert.eps_of(ts.task_index[traj]) <= 0))
-    last3, first3 = condition3_pairs(ts)
-    return n + int(np.sum(c[last3] - c[first3] <= 0))
+    first, traj, checked = decrease_transitions(ts)
+    first, traj = first[checked], traj[checked]
+    n = int(np.sum(violated(decrease_margin(c[first], c[first + 1], cert.eps_of(ts.task_index[traj])))))
+    pairs = boundary_pairs(ts)
+    return n + int(np.sum(violated(boundary_margin(c[pairs.last_state], c[pairs.first_state]))))
