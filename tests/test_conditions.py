@@ -1,12 +1,11 @@
-"""Definition 3.2 in one module: the pairing, the margins and the levels that training, checking and verification share."""
-
-from dataclasses import dataclass
+"""Definition 3.2 in one module: the pairing, margins and levels shared by training, checking and verification."""
 
 import numpy as np
 import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_checker import TableCertificate  # a certificate given by its values at every state
 
 from certify.certificates.models import PARAMETERIZATIONS
 from certify.certificates.training import count_training_violations
@@ -23,28 +22,6 @@ from certify.conditions import (
 from certify.trajectories import Trajectory, TrajectorySet
 from verifiers.bounds import compile_network, evaluate
 from verifiers.empirical import check
-
-
-@dataclass
-class Table:
-    """A certificate given by its values at every state of one set (what the checker's protocol needs)."""
-
-    table: np.ndarray
-    family: object = None
-    kind: str = "table"
-
-    def check_input(self, ts):
-        assert ts.states.shape[0] == self.table.size
-
-    def values(self, ts, feed=None):
-        return self.table
-
-    def eps_of(self, task_index):
-        ti = np.asarray(task_index)
-        return MarginRule().eps(ti, 10 + 5 * ti)
-
-    def bounds(self, task_index):
-        return None
 
 
 class Family:
@@ -108,7 +85,7 @@ def test_an_invalid_record_falls_back_to_ranks():
 @settings(max_examples=60, deadline=None)
 def test_training_counts_what_the_checker_counts(data):
     ts, values = data
-    cert = Table(values)
+    cert = TableCertificate(values, Family())
     r = check(cert, ts, Family())
     assert count_training_violations(cert, ts) == r.count(2) + r.count(3)
 
