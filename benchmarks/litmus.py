@@ -82,7 +82,7 @@ import certify
 from certify.certificates import train_certificate
 from certify.envs import env_names
 from certify.envs.base import EnvModel
-from certify.envs.mujoco_rollout import rollout_any
+from certify.simulator_rollout import rollout_any
 from certify.envs.spec import MissingExtraError, env_spec, load
 from certify.policies import scripted_policy
 from certify.tasks import TaskFamily
@@ -179,10 +179,10 @@ def replay_with_continuation(model: EnvModel, family: TaskFamily, start: np.ndar
                              hold: HoldAction | None = None, env: gym.Env | None = None) -> Trajectory:
     """Replay ``actions`` from ``start`` in the simulator until goal entry, a violation or the horizon.
 
-    Once the actions run out the episode goes on with ``hold`` (default: the env's, ``RECIPES``).
+    Once the actions run out the episode goes on with ``hold`` (default: the env spec's).
     ``env`` is a simulator instance to reuse (default: one made, and closed, for this replay).
     """
-    hold = hold or RECIPES[model.name].hold
+    hold = hold or load(env_spec(model.name).hold)
     own = env is None
     env = gym.make(model.env_id).unwrapped if own else env
     try:

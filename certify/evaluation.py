@@ -145,14 +145,10 @@ def _say(notify: Notify | None, message: str) -> None:
 
 
 def load_certificate_file(path: str | os.PathLike) -> Any:
-    """Load a certificate file: a convex certificate (JSON, ``verifiers.convex``) or a neural one (.pt).
+    """Load a certificate file: a neural one (.pt) or a convex one (JSON); ``certify.certificates.load_certificate``.
 
     Every certificate file the pipeline reads goes through here.
     """
-    from verifiers.convex import is_convex_file, load_convex_certificate
-
-    if is_convex_file(path):
-        return load_convex_certificate(path)
     from certify.certificates import load_certificate
 
     return load_certificate(path)

@@ -478,7 +478,7 @@ def test_goal_conditioned_her_agent_loads_safely_and_runs_in_the_simulator(tmp_p
            "desired_goal": rng.normal(size=(20, 3))}
     np.testing.assert_array_equal(agent.policy(obs), ref.predict(obs, deterministic=True)[0])
     ts = agent.rollout(fetch, [0, 4], episodes=1, seed=0)
-    assert ts.meta["producer"] == "certify.envs.mujoco_rollout" and len(ts) == 2
+    assert ts.meta["producer"] == "certify.simulator_rollout" and len(ts) == 2
     # a Dict agent does not fit Car-Parking: one message with both spaces
     with pytest.raises(AgentSpaceError, match="agent observation space Dict"):
         load_agent(str(path), certify.make_model("parking"))

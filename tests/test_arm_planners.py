@@ -81,7 +81,7 @@ def test_oracle_certificate_of_the_training_tasks_separates_oracle_from_naive_sw
     """End to end on Reacher: simulator-replayed oracles of tasks 0..3 train a certificate; on tasks 4..9
     the oracle's trajectories pass it and the straight joint-space swing (which hits the stacks) is flagged."""
     from certify.certificates.training import train_certificate
-    from certify.envs.mujoco_rollout import rollout_any
+    from certify.simulator_rollout import rollout_any
     from certify.envs.reacher import JointSwingPolicy
     from verifiers.empirical import check
 

@@ -23,6 +23,15 @@ from planners.adapter import PlanningAdapter, adapter_for
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 import own_environment  # noqa: E402  (registers "point" on import)
 
+registry.pop("point", None)  # registered only while this module's tests run (other tests see the shipped three)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def point_registered():
+    register(own_environment.SPEC)
+    yield
+    registry.pop("point", None)
+
 
 @pytest.mark.parametrize("name", ["parking", "reacher", "fetch"])
 def test_every_shipped_spec_resolves_its_hooks(name):

@@ -15,7 +15,7 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 import certify  # noqa: E402
 from certify.arrays import namespace  # noqa: E402
 from certify.envs.fetch import STOCK_START, GreedyReachPolicy, make_stock_env, state_of_observation  # noqa: E402
-from certify.envs.mujoco_rollout import env_rollout  # noqa: E402
+from certify.simulator_rollout import env_rollout  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore")
 
@@ -138,7 +138,7 @@ def test_stock_sb3_her_agent_runs_on_the_family(stock_fetch_zip, fetch):
 
 
 def test_rollout_any_goes_through_the_simulator_for_fetch(fetch):
-    from certify.envs.mujoco_rollout import rollout_any
+    from certify.simulator_rollout import rollout_any
 
     ts = rollout_any(fetch, greedy, [3], episodes=1, seed=0, n_envs=1)
-    assert ts.meta["producer"] == "certify.envs.mujoco_rollout" and ts.solved.all()
+    assert ts.meta["producer"] == "certify.simulator_rollout" and ts.solved.all()

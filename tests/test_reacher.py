@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import certify  # noqa: E402
 from certify.arrays import namespace  # noqa: E402
-from certify.envs.mujoco_rollout import env_rollout  # noqa: E402
+from certify.simulator_rollout import env_rollout  # noqa: E402
 from certify.envs.reacher import (  # noqa: E402
     JointSwingPolicy,
     ReacherParams,
@@ -212,7 +212,7 @@ def test_scalar_clearance_equals_vectorized(reacher):
 
 
 def test_rollout_any_uses_the_exact_batched_rollout(reacher):
-    from certify.envs.mujoco_rollout import rollout_any
+    from certify.simulator_rollout import rollout_any
 
     ts = rollout_any(reacher, JointSwingPolicy(reacher), [0], episodes=2, seed=0)
     assert ts.meta["producer"] == "certify.rollout" and ts.solved.all()

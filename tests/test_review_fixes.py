@@ -149,7 +149,7 @@ def test_rollout_policy_on_fetch_goes_through_the_simulator(tmp_path):
     assert main(["rollout", "--env", "fetch", "--agent", "scripted:greedy", "--tasks", "0", "-q",
                  "-o", str(tmp_path / "a.npz")]) == 0
     p, a = TrajectorySet.load(tmp_path / "p.npz"), TrajectorySet.load(tmp_path / "a.npz")
-    assert p.meta["producer"] == "certify.envs.mujoco_rollout"
+    assert p.meta["producer"] == "certify.simulator_rollout"
     assert np.array_equal(p.states, a.states) and np.array_equal(p.solved, a.solved)
 
 

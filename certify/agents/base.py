@@ -102,9 +102,9 @@ class PolicyAgent(Agent):
         batch would change a stochastic policy's draws and, through float rounding, even a
         network's deterministic actions (the CLI shows progress only on a terminal).
         Models whose ``needs_simulator`` is true (Fetch) are rolled out through their
-        simulator (``certify.envs.mujoco_rollout.rollout_any``), the others over ``model.step``.
+        simulator (``certify.simulator_rollout.rollout_any``), the others over ``model.step``.
         """
-        from certify.envs.mujoco_rollout import rollout_any as rollout
+        from certify.simulator_rollout import rollout_any as rollout
 
         task_indices = [int(i) for i in task_indices]
         meta = {"agent": self.describe()}

@@ -59,7 +59,7 @@ def rollout_command(
         mode = "stochastic" if stochastic else "deterministic"
         title = f"{env}: {loaded.name} ({loaded.describe().get('kind')}, {mode}), seed {seed}"
     else:
-        from certify.envs.mujoco_rollout import rollout_any
+        from certify.simulator_rollout import rollout_any
         from certify.policies import scripted_policy
 
         name = policy or "path-follower"

@@ -65,16 +65,13 @@ def verify_command(
     if not conds or not set(conds) <= {1, 2, 3}:
         fail(f"--conditions: region verification checks conditions 1, 2 and 3, got {conditions!r}")
     cert = load_certificate_file(certificate)
-    if cert.kind.startswith("convex-"):
-        try:
-            layered = cert.layered()
-        except ValueError as e:
-            fail(str(e))
-    else:
-        if cert.model != "mlp":
-            fail(f"region verification covers MLP certificates; this is a {cert.kind} certificate, whose value "
-                 "depends on the states before it in its sequence (use certify check for it)")
+    if getattr(cert, "model", None) == "lstm":
+        fail(f"region verification covers MLP certificates (and convex ones); this is a {cert.kind} certificate, whose "
+             "value depends on the states before it in its sequence (use certify check for it)")
+    try:
         layered = from_certificate(cert)
+    except ValueError as e:
+        fail(str(e))
     env_name = env or cert.env
     if not env_name:
         fail("the certificate names no environment; give --env")

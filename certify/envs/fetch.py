@@ -120,7 +120,7 @@ class FetchModel(EnvModel):
     action_dim = 4
     needs_simulator = True
     """``step`` only approximates MuJoCo's lagging gripper: roll agents out through the simulator
-    (``certify.envs.mujoco_rollout.rollout_any``), never through ``step``."""
+    (``certify.simulator_rollout.rollout_any``), never through ``step``."""
     position_dims = 3
 
     def __init__(self, params: FetchParams | None = None, **kwargs: Any):

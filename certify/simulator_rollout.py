@@ -83,7 +83,7 @@ def env_rollout(
     finally:
         for env in pool:
             env.close()
-    info = {"producer": "certify.envs.mujoco_rollout", "seed": int(seed), "episodes": int(episodes),
+    info = {"producer": "certify.simulator_rollout", "seed": int(seed), "episodes": int(episodes),
             "tasks": task_indices, **model.describe()}
     info.update(meta or {})
     return TrajectorySet.from_trajectories(trajectories, info, model.state_dim, model.action_dim)
