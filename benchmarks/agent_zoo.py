@@ -170,8 +170,9 @@ RECIPES: tuple[Recipe, ...] = (
            policy_kwargs={"net_arch": {"pi": [64, 64], "qf": [256, 256]}}, algo_kwargs=_OFF),
 
     # --- Fetch: goal-conditioned Dict observations (MultiInputPolicy; CrossQ and ARS have none)
-    Recipe("fetch", "sac-her", "SAC", 4_000, "trained", "SAC + HER on stock FetchReach-v4 (sparse reward)",
-           train_on="stock", policy="MultiInputPolicy", her=True, policy_kwargs=_SMALL, algo_kwargs=_OFF),
+    # 4k steps with 64x64 left it at 0 % (measured): SB3's default 256x256 and 10k steps
+    Recipe("fetch", "sac-her", "SAC", 10_000, "trained", "SAC + HER on stock FetchReach-v4 (sparse reward), 256x256",
+           train_on="stock", policy="MultiInputPolicy", her=True, algo_kwargs=_OFF),
     Recipe("fetch", "td3-her", "TD3", 4_000, "trained", "TD3 + HER on stock FetchReach-v4 (sparse reward)",
            train_on="stock", policy="MultiInputPolicy", her=True, policy_kwargs=_SMALL, algo_kwargs=_OFF),
     Recipe("fetch", "tqc-her", "TQC", 3_000, "trained", "TQC + HER on stock FetchReach-v4 (sparse reward)",
