@@ -1,4 +1,4 @@
-"""Definition 3.2 in one place: levels, margins, the condition-3 pairing and the margin formulas.
+"""Definition 3.2 in one place: levels, margins, the reach-avoid lift, the condition-3 pairing, the margin rule.
 
 Every user of the definition calls this module: certificate training
 (``certify.certificates.training``, torch), the empirical checker
@@ -11,29 +11,92 @@ bounds); nothing here imports torch, planners or verifiers.
 
 - Levels x_i = 1 / (1 + i), positive and strictly decreasing, exact enough in
   float64 for thousands of tasks; gap x_i - x_{i+1} = 1 / ((1 + i)(2 + i)).
+- The structured certificate (``structured_value``): C = x_{i+1} + (x_i - x_{i+1}) V
+  with the progress V in [DELTA, 1 - DELTA], and, in the reach-avoid form (the
+  default), C = x_i, the top of task i's level range, on unsafe states (the
+  states that break the task's constraints, ``model.violates``). So
+  x_{i+1} < C(s, i) <= x_i everywhere, and strictly below x_i off the unsafe set
+  (``structured_range``): condition 1 (C > x_{i+1} > 0) and condition 3
+  (C(s, i) > x_{i+1} >= C(t, i+1), since x_{i+1} is task i+1's top level)
+  hold by construction, unsafe states included. In float64 too: C(t, i+1) <= fl(x_{i+1})
+  and C(s, i) > fl(x_{i+1}) + gap DELTA / 2 use the same float fl(1/(2+i)).
 - The margin rule (``MarginRule``): epsV_i = f / N_i from the task's horizon N_i
-  (RESEARCH.md section 2; f = 0.25 today, a parameter), eps_i = (x_i - x_{i+1})
-  epsV_i. For the structured certificate C = x_{i+1} + (x_i - x_{i+1}) V
-  (``structured_value``) condition 2 "C drops by more than eps_i" is "V drops by
-  more than epsV_i". The ``paper`` parameterization uses the same eps_i.
+  (f = 1, "sound", by default; f = 0.25, "lenient", the prototype's), eps_i =
+  (x_i - x_{i+1}) epsV_i. For the structured certificate condition 2 "C drops by
+  more than eps_i" is "V drops by more than epsV_i". The ``paper`` parameterization
+  uses the same eps_i; it has no level range, so for it the reach-avoid view is the
+  checker's absorbing rule only (below), not a lift of C.
 - Condition 2 (``decrease_margin``): C(s_j, i) - C(s_{j+1}, i) - eps_i, for the
-  transitions whose two states lie outside G_i (``decrease_transitions``).
+  transitions whose two states lie outside G_i (``decrease_transitions``), and, in
+  the reach-avoid view, every transition into an unsafe state (a structured
+  certificate jumps to x_i there: always a violation) plus one absorbing check
+  (s, s) per visited unsafe state, margin -eps_i (always a violation). An unsafe
+  state is never counted as in the goal.
 - Condition 3 (``boundary_margin``): C(last state of a task-i trajectory, i) -
   C(first state of a task-(i+1) trajectory, i+1), no eps; the trajectories are
   paired by episode (``boundary_pairs``): the episode number the set records
   (``meta["episode_of"]``, written by ``planners.registry.plan_tasks``) where it
   has a valid one, else the trajectory's rank among those of its task.
 - A margin <= 0 is a violation (``violated``; NaN counts as a violation).
+
+Theorem (soundness of the verdict). Let C be a structured reach-avoid certificate
+whose margin rule has f >= 1, let i < ``MAX_SOUND_TASK`` and let tau = s_0, s_1, ...
+be a trajectory of task i that is complete: it ended in the goal, in the unsafe
+set, or ran at least N_i transitions. If the empirical checker finds zero
+violations on tau (conditions 1-3, absorbing checks included), then tau entered
+G_i (as its ``goal_mask`` records it) within N_i steps and never entered the
+unsafe set. So a certified trajectory solved its task.
+
+Proof. (a) Unsafe. Every visited unsafe state s gets the absorbing check (s, s),
+whose margin C(s) - C(s) - eps_i = -eps_i < 0 is a violation; with zero
+violations tau visits no unsafe state, and its goal states are G_i's.
+(b) Goal within N_i. If tau ended in the goal after at most N_i transitions we are
+done; otherwise, being complete and, by (a), not ended in the unsafe set, it has at
+least N_i transitions. Suppose s_0, ..., s_{N_i} all lie outside G_i. Then the N_i transitions
+(s_j, s_{j+1}), j < N_i, are all checked for condition 2, with margins > 0:
+C_j - C_{j+1} > eps_i, so C_0 - C_{N_i} > N_i eps_i = f (x_i - x_{i+1}) >= x_i - x_{i+1}.
+But V in [DELTA, 1 - DELTA] gives C_0 - C_{N_i} <= (1 - 2 DELTA)(x_i - x_{i+1}): a
+contradiction. So some s_t with t <= N_i lies in G_i.
+Floating point (the checker computes in float64, unit roundoff u = 2^-53; write
+a = fl(x_{i+1}), b = fl(x_i), g = fl(x_i - x_{i+1})). The checker asserts
+fl(a + g DELTA/2) < C_j < fl(b - g DELTA/2) at every safe state
+(``structured_range``), which the construction guarantees (V >= DELTA, computed).
+Since b <= 2a (x_i / x_{i+1} = (2+i)/(1+i) <= 2), any two such values satisfy
+C/2 <= C' <= 2C, so fl(C_j - C_{j+1}) = C_j - C_{j+1} exactly (Sterbenz's lemma);
+and fl(d - eps) > 0 implies d > eps for floats d, eps (rounding is monotone,
+fl(0) = 0). So a violation-free transition has C_j - C_{j+1} > eps^ exactly, with
+eps^ = fl(g fl(f / N_i)) >= f (x_i - x_{i+1})(1 - 4u) / N_i: the sum over N_i
+transitions exceeds f (x_i - x_{i+1})(1 - 4u) without any accumulated rounding.
+The asserted range has width at most (x_i - x_{i+1})(1 - DELTA) + 4u x_i. So the
+contradiction of (b) needs (x_i - x_{i+1})(1 - 4u) > (x_i - x_{i+1})(1 - DELTA) + 4u x_i,
+i.e. DELTA > 4u (1 + x_i / (x_i - x_{i+1})) = 4u (3 + i): the condition the
+DELTA margin must meet. With DELTA = 1e-6 it holds for i < 2.2e9; ``MarginRule.eps``
+refuses a sound rule beyond ``MAX_SOUND_TASK`` (half that bound). []
+
+With f < 1 part (b) fails: V can fall by f over the horizon, so a trajectory can
+run its whole horizon without reaching the goal and show no violation (RESEARCH.md
+section 4); such a verdict is reported with ``sound: false``. Training with f = 1
+needs horizon room: the training hinge's margin is (1 + slack) eps_i, so an oracle
+trajectory of l checked transitions needs V to fall by (1 + slack) f l / N_i < 1
+(``default_slack``).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
 from certify.trajectories import TrajectorySet
+
+DELTA = 1e-6
+"""How far the structured progress V stays from 0 and 1 (in float64; see the theorem's rounding condition)."""
+
+UNIT_ROUNDOFF = 2.0 ** -53
+MAX_SOUND_TASK = int(DELTA / (8 * UNIT_ROUNDOFF)) - 3
+"""Task indices below which the theorem's rounding condition DELTA > 4u (3 + i) holds with a factor 2 to spare."""
 
 
 # --- levels --------------------------------------------------------------------------------------------------
@@ -47,31 +110,65 @@ def level_gap(i: Any) -> Any:
     return 1.0 / ((1.0 + i) * (2.0 + i))
 
 
-def structured_value(progress: Any, i: Any) -> Any:
-    """C(s, i) = x_{i+1} + (x_i - x_{i+1}) V(s, i) from the progress V in (0, 1) and the (float) task index.
+def structured_value(progress: Any, i: Any, unsafe: Any = None) -> Any:
+    """C(s, i) = x_{i+1} + (x_i - x_{i+1}) V(s, i) from the progress V in (0, 1) and the (float) task index;
+    with ``unsafe`` (a 0/1 or bool mask of the states, the reach-avoid lift) C = x_i where it is set.
 
-    Then x_{i+1} < C < x_i: conditions 1 and 3 hold by construction. (The reach-avoid form will set C = x_i
-    on unsafe states here: pass the unsafe mask to this function then.)
+    The lift is written as ``m x_i + (1 - m) C`` with m in {0, 1}: exact (x_i or C, no rounding) for finite C,
+    and in arithmetic only, so numpy, torch and bounds share it.
     """
-    return 1.0 / (2.0 + i) + level_gap(i) * progress
+    c = 1.0 / (2.0 + i) + level_gap(i) * progress
+    if unsafe is None:
+        return c
+    m = unsafe * 1.0
+    return m * level(i) + (1.0 - m) * c
 
 
-def structured_range(task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(x_{i+1}, x_i): the exclusive bounds of a structured certificate's C, per task index (float64)."""
+def structured_range(task_index: np.ndarray, inner: float = DELTA / 2) -> tuple[np.ndarray, np.ndarray]:
+    """Exclusive bounds (x_{i+1} + gap inner, x_i - gap inner) of a structured certificate's C on safe states,
+    per task index (float64). The default ``inner`` = DELTA/2 is what the construction guarantees (V in
+    [DELTA, 1 - DELTA]) and what the theorem's rounding argument needs; ``inner=0`` gives (x_{i+1}, x_i)."""
     i = np.asarray(task_index, dtype=np.float64)
-    return level(i + 1.0), level(i)
+    pad = level_gap(i) * inner
+    return level(i + 1.0) + pad, level(i) - pad
+
+
+def top_level(task_index: np.ndarray) -> np.ndarray:
+    """x_i, the value of a structured reach-avoid certificate on task i's unsafe states (float64)."""
+    return level(np.asarray(task_index, dtype=np.float64))
 
 
 # --- the margin rule -------------------------------------------------------------------------------------------
+MARGIN_PRESETS = {"sound": 1.0, "lenient": 0.25}
+"""Named margin fractions f: "sound" (epsV_i = 1/N_i, the theorem's) and "lenient" (the prototype's 0.25)."""
+
+
+def default_slack(fraction: float) -> float:
+    """The training hinge's default slack for a margin fraction f: (1 + slack) f = max(1, 1.25 f).
+
+    The trained per-step drop of V is then max(1, 1.25 f) / N_i: for f <= 0.8 it is 1/N_i (f = 0.25 -> slack 3,
+    the long-standing default, measured to keep unseen Car-Parking tasks clean; f = 0.5 -> 1), for the sound
+    f = 1 it is 25 % above the checked margin (slack 0.25). An oracle trajectory of l checked transitions then
+    needs V to fall by max(1, 1.25 f) l / N_i < 1 over (DELTA, 1 - DELTA): the horizon room each environment's
+    horizon rule leaves (RESEARCH.md section 5; the environments' docstrings give their measurements).
+    """
+    return max(1.0 / fraction, 1.25) - 1.0
+
+
 @dataclass(frozen=True)
 class MarginRule:
-    """x_i = 1/(1+i), epsV_i = fraction / N_i, eps_i = (x_i - x_{i+1}) * epsV_i."""
+    """x_i = 1/(1+i), epsV_i = fraction / N_i, eps_i = (x_i - x_{i+1}) * epsV_i; f >= 1 is ``sound``."""
 
-    fraction: float = 0.25
+    fraction: float = MARGIN_PRESETS["sound"]
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.fraction < 1.0:
-            raise ValueError(f"margin fraction must lie in (0, 1), got {self.fraction}")
+        if not (math.isfinite(self.fraction) and 0.0 < self.fraction <= 4.0):
+            raise ValueError(f"margin fraction must lie in (0, 4], got {self.fraction}")
+
+    @property
+    def sound(self) -> bool:
+        """Whether the rule meets the theorem's f >= 1 (module docstring)."""
+        return self.fraction >= 1.0
 
     @staticmethod
     def level(i) -> np.ndarray | float:
@@ -91,7 +188,9 @@ class MarginRule:
         return self.fraction / horizon
 
     def eps(self, i, horizon) -> np.ndarray | float:
-        """eps_i = (x_i - x_{i+1}) * epsV_i."""
+        """eps_i = (x_i - x_{i+1}) * epsV_i (a sound rule refuses tasks beyond ``MAX_SOUND_TASK``)."""
+        if self.sound and np.any(np.asarray(i) > MAX_SOUND_TASK):
+            raise ValueError(f"task index beyond {MAX_SOUND_TASK}: float64 rounding would void the sound rule")
         return self.level_gap(i) * self.eps_progress(horizon)
 
     def to_dict(self) -> dict:
@@ -99,7 +198,15 @@ class MarginRule:
 
     @classmethod
     def from_dict(cls, d: dict) -> MarginRule:
-        return cls(fraction=float(d.get("fraction", 0.25)))
+        # files written before the sound default all record their fraction; one without is the old default
+        return cls(fraction=float(d.get("fraction", MARGIN_PRESETS["lenient"])))
+
+
+def sound_margins(eps: np.ndarray, gap: np.ndarray, horizon: np.ndarray) -> bool:
+    """Whether margins eps_i meet epsV_i = eps_i / gap_i >= 1 / N_i for every entry, up to the rounding of
+    deriving eps (``MarginRule.eps`` with f = 1 rounds at most 4 times)."""
+    eps, gap, horizon = (np.asarray(x, dtype=np.float64) for x in (eps, gap, horizon))
+    return bool(np.all(eps * horizon >= gap * (1.0 - 8 * UNIT_ROUNDOFF)))
 
 
 def eps_of_tasks(eps: Any, task_index: np.ndarray) -> np.ndarray:
@@ -128,12 +235,22 @@ def violated(margin: Any) -> Any:
 
 
 # --- which transitions and pairs are checked ----------------------------------------------------------------
-def decrease_transitions(ts: TrajectorySet) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def decrease_transitions(ts: TrajectorySet, unsafe: np.ndarray | None = None
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(state, trajectory, checked) for every transition of ``ts``: the flat index of s_j (s_{j+1} is the next),
-    its trajectory, and whether condition 2 constrains it (both states outside G_i)."""
+    its trajectory, and whether condition 2 constrains it: both states outside G_i, or (with ``unsafe``, a mask
+    of the states, the reach-avoid view) s_{j+1} unsafe. An unsafe state is never counted as in the goal."""
     state, traj = ts.transition_index()
-    checked = ~ts.goal_mask[state] & ~ts.goal_mask[state + 1]
+    goal = effective_goal(ts, unsafe)
+    checked = ~goal[state] & ~goal[state + 1]
+    if unsafe is not None:
+        checked |= unsafe[state + 1]
     return state, traj, checked
+
+
+def effective_goal(ts: TrajectorySet, unsafe: np.ndarray | None = None) -> np.ndarray:
+    """The goal mask of ``ts``'s states with unsafe states taken out (a state that is unsafe is never in G_i)."""
+    return ts.goal_mask if unsafe is None else ts.goal_mask & ~unsafe
 
 
 def recorded_episodes(ts: TrajectorySet) -> np.ndarray | None:

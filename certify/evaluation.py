@@ -186,8 +186,12 @@ class OracleCertificateConfig:
 
     def key(self, model: EnvModel) -> str:
         from certify import __version__
+        from certify.certificates import TrainingConfig
 
-        blob = json.dumps({"config": asdict(self), "model": model.describe(), "certify": __version__},
+        # the resolved training defaults too: a changed default (margin rule, slack) must not hit an old cache
+        training = asdict(TrainingConfig.from_kwargs(**self.training))
+        blob = json.dumps({"config": asdict(self), "training": training, "model": model.describe(),
+                           "certify": __version__},
                           sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()
 
@@ -345,10 +349,10 @@ def check_trajectories(ts: TrajectorySet, certificate, out_dir: str | os.PathLik
                        agent: str | None = None, certificate_path: str | os.PathLike | None = None,
                        fmt: str = "parquet", feed: str | None = None, inputs: dict | None = None,
                        seeds: dict | None = None, plots: bool = True, unsafe: Callable | None = None,
-                       extra: dict | None = None) -> CheckRun:
-    """Check ``ts`` against ``certificate`` (Definition 3.2) and write the check's files under ``out_dir``.
+                       extra: dict | None = None, plain: bool = False) -> CheckRun:
+    """Check ``ts`` against ``certificate`` (reach-avoid Definition 3.2) and write the check's files under ``out_dir``.
 
-    Writes report.json, counterexamples.FMT and (``plots``) certificate_values.png|svg and
+    Writes report.json, trajectories.parquet, counterexamples.FMT and (``plots``) certificate_values.png|svg and
     training_loss.png|svg (``certify.reports.write_check_files``), as ``certify check`` does.
 
     Args:
@@ -360,10 +364,10 @@ def check_trajectories(ts: TrajectorySet, certificate, out_dir: str | os.PathLik
         fmt: counterexample format, "parquet" or "npz".
         feed: LSTM feeding ("single" or "concatenated"; default: the certificate's).
         inputs, seeds: recorded in the report's provenance (inputs: name -> file).
-        unsafe: a constraint-violation predicate on states (e.g. ``model.violates``): turns on the
-            absorbing-failure check of ``verifiers.empirical`` (an episode ended by a collision is
-            one condition-2 violation more); the report says whether it was on.
+        unsafe: the unsafe-set predicate on states (default: the certificate's environment's
+            ``model.violates``; ``verifiers.empirical``).
         extra: further top-level keys of the report.
+        plain: check plain Definition 3.2 (no reach-avoid lift, no absorbing checks); the report says which.
     Raises ``MismatchError`` when the trajectories are of another environment or family.
     """
     from verifiers.counterexamples import WRITERS
@@ -379,9 +383,9 @@ def check_trajectories(ts: TrajectorySet, certificate, out_dir: str | os.PathLik
         raise MismatchError(f"the trajectories' task family differs from the certificate's ({'; '.join(differ)}): "
                             "the certificate's tasks (goals, starts, horizons, eps) are not those the trajectories "
                             "were made on")
-    result = check(certificate, ts, certificate.family, threshold=threshold, feed=feed, unsafe=unsafe)
+    result = check(certificate, ts, certificate.family, threshold=threshold, feed=feed, unsafe=unsafe, plain=plain)
     report = check_report(result, certificate, ts, agent=agent, certificate_path=certificate_path, seeds=seeds,
-                          inputs=inputs, absorbing=unsafe is not None, extra=extra)
+                          inputs=inputs, extra=extra)
     return CheckRun(result, report, write_check_files(result, report, certificate, out_dir, fmt=fmt, plots=plots))
 
 
@@ -429,7 +433,8 @@ def evaluate_agents(agents: Sequence, model: EnvModel, certificates: Sequence[Ce
                     tasks: Sequence[int], episodes: int, seed: int, out_dir: str | os.PathLike,
                     threshold: float = 10.0, rl_certificates: bool = False, single: bool = False,
                     fmt: str = "parquet", unsafe: Callable | None = None, feed: str | None = None,
-                    notify: Notify | None = None, progress: ProgressBar | None = None) -> list[AgentRun]:
+                    notify: Notify | None = None, progress: ProgressBar | None = None,
+                    plain: bool = False) -> list[AgentRun]:
     """Roll out every agent on ``tasks`` and check it against every certificate (and its own, if asked).
 
     Files (``certify.reports``): ``out_dir/agents/NAME/trajectories.npz`` and one check's files
@@ -442,7 +447,7 @@ def evaluate_agents(agents: Sequence, model: EnvModel, certificates: Sequence[Ce
         tasks, episodes, seed: the rollouts (every task ``episodes`` times, start states seeded).
         rl_certificates: also train each agent's own certificate on its solving training-task
             trajectories (the paper's "RL-trained" bar; not for oracle agents, whose own is the oracle's).
-        unsafe, feed, fmt, threshold: as in ``check_trajectories``.
+        unsafe, feed, fmt, threshold, plain: as in ``check_trajectories``.
         notify, progress: progress callbacks (module docstring).
     Returns one ``AgentRun`` per agent, in order; their scores are Figure 2's bars (``write_comparison``).
     """
@@ -470,7 +475,7 @@ def evaluate_agents(agents: Sequence, model: EnvModel, certificates: Sequence[Ce
             where = base if single else out_dir / check_folder(name, b.label)
             check = check_trajectories(ts, b.certificate, where, threshold=threshold, agent=agent.name,
                                        certificate_path=b.path, fmt=fmt, seeds={"rollout": seed}, unsafe=unsafe,
-                                       feed=feed, inputs=_agent_inputs(run.description, b.path),
+                                       feed=feed, inputs=_agent_inputs(run.description, b.path), plain=plain,
                                        extra={"agent_description": run.description, "certificate_label": b.label})
             run.checks[b.label] = check
             run.scores.append(score(name, b.label, check, trained_ok))  # unique: the figure keys bars by it
@@ -481,14 +486,15 @@ def evaluate_agents(agents: Sequence, model: EnvModel, certificates: Sequence[Ce
 def check_agent(agent, model: EnvModel, certificate: CertificateBundle, tasks: Sequence[int], episodes: int,
                 seed: int, out_dir: str | os.PathLike, threshold: float = 10.0, fmt: str = "parquet",
                 unsafe: Callable | None = None, feed: str | None = None, notify: Notify | None = None,
-                progress: ProgressBar | None = None) -> AgentRun:
+                progress: ProgressBar | None = None, plain: bool = False) -> AgentRun:
     """One agent against one certificate, as ``certify check --agent``: files directly under ``out_dir``.
 
     Writes the check's files (``check_trajectories``) and the rollouts as ``trajectories.npz``
     (appended to the check's ``files``). The returned run's ``checks`` holds the one check.
     """
     (run,) = evaluate_agents([agent], model, [certificate], tasks, episodes, seed, out_dir, threshold=threshold,
-                             single=True, fmt=fmt, unsafe=unsafe, feed=feed, notify=notify, progress=progress)
+                             single=True, fmt=fmt, unsafe=unsafe, feed=feed, notify=notify, progress=progress,
+                             plain=plain)
     path = Path(out_dir) / "trajectories.npz"
     run.trajectories.save(path)
     run.checks[certificate.label].files.append(path)

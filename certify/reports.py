@@ -2,7 +2,8 @@
 
 One check (a trajectory set against one certificate) writes, under its folder::
 
-    report.json                    the check report of DESIGN.md, with provenance
+    report.json                    the check report of DESIGN.md, with provenance and per-trajectory verdicts
+    trajectories.parquet           one row per trajectory: the per-trajectory verdicts (``TRAJECTORY_COLUMNS``)
     counterexamples.parquet|npz    one row per flagged transition
     certificate_values.png|svg     the certificate along the trajectories
     training_loss.png|svg          the certificate's training loss, when its header records one
@@ -113,7 +114,7 @@ def safe_name(name: str, taken: set[str]) -> str:
 
 
 def check_report(result, cert, ts, agent: str | None = None, certificate_path: str | os.PathLike | None = None,
-                 seeds: dict | None = None, inputs: dict | None = None, absorbing: bool = False,
+                 seeds: dict | None = None, inputs: dict | None = None, absorbing: bool | None = None,
                  extra: dict | None = None) -> dict:
     """The ``report.json`` object of one check (DESIGN.md "Check report").
 
@@ -122,7 +123,8 @@ def check_report(result, cert, ts, agent: str | None = None, certificate_path: s
         agent: the agent's name (default: the set's meta ``agent`` or ``policy``).
         certificate_path: the certificate's file (its path and sha256 are recorded).
         seeds, inputs: recorded in the provenance (inputs: name -> file, hashed).
-        absorbing: whether the absorbing-failure check was on (``absorbing_failures``).
+        absorbing: whether the absorbing-failure check was on (``absorbing_failures``; default: whether the
+            check was reach-avoid, ``result.reach_avoid``, which includes it).
         extra: further top-level keys (e.g. ``agent_description``, ``certificate_label``).
     """
     from certify.certificates import certificate_sha256
@@ -133,14 +135,16 @@ def check_report(result, cert, ts, agent: str | None = None, certificate_path: s
                               certificate_sha256=certificate_sha256(certificate_path) if certificate_path else None,
                               eps=cert.eps_table([t.index for t in result.tasks]),
                               provenance=provenance(seeds=seeds, inputs=inputs))
-    report["absorbing_failures"] = absorbing
+    report["absorbing_failures"] = bool(result.reach_avoid if absorbing is None else absorbing)
+    report["reach_avoid"] = bool(result.reach_avoid)
     report.update(extra or {})
     return report
 
 
 def write_check_files(result, report: dict, cert, out_dir: str | os.PathLike, fmt: str = "parquet",
                       plots: bool = True) -> list[Path]:
-    """Write one check's files under ``out_dir``: report.json, counterexamples.FMT and (``plots``) the plots.
+    """Write one check's files under ``out_dir``: report.json, trajectories.parquet, counterexamples.FMT and
+    (``plots``) the plots.
 
     The counterexamples' agent, certificate hash and env id are the report's.
     """
@@ -149,7 +153,8 @@ def write_check_files(result, report: dict, cert, out_dir: str | os.PathLike, fm
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    files = [write_json(out_dir / "report.json", report)]
+    files = [write_json(out_dir / "report.json", report),
+             write_trajectory_table(result, out_dir / "trajectories.parquet")]
     cx = counterexamples(result, agent=report["agent"], certificate_sha256=report["certificate"]["sha256"],
                          env_id=report["env"])
     files.append(WRITERS[fmt](cx, out_dir / f"counterexamples.{fmt}"))
@@ -159,6 +164,26 @@ def write_check_files(result, report: dict, cert, out_dir: str | os.PathLike, fm
         if loss:
             files += plot_training_loss([loss], out_dir / "training_loss", title=f"{cert.kind} training loss")
     return files
+
+
+def write_trajectory_table(result, path: str | os.PathLike) -> Path:
+    """The per-trajectory verdicts (``CheckResult.trajectory_table``) as Parquet, one row per trajectory in set
+    order, columns ``verifiers.empirical.TRAJECTORY_COLUMNS`` (``min_margin`` null where a trajectory has no
+    check), written atomically."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from verifiers.empirical import TRAJECTORY_COLUMNS
+
+    rows = result.trajectory_table()
+    types = {"task_index": pa.int64(), "episode": pa.int64(), "split": pa.string(), "ended": pa.string(),
+             "solved": pa.bool_(), "certified": pa.bool_(), "violations_condition_1": pa.int64(),
+             "violations_condition_2": pa.int64(), "violations_condition_3": pa.int64(),
+             "violation_pct": pa.float64(), "min_margin": pa.float64(), "length": pa.int64()}
+    table = pa.table({c: pa.array([r[c] for r in rows], type=types[c]) for c in TRAJECTORY_COLUMNS})
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
+    return Path(path)
 
 
 def check_folder(agent: str, label: str) -> Path:

@@ -43,10 +43,15 @@ def test_margin_rule_is_the_documented_horizon_rule():
     x = rule.level(i)
     assert np.all(np.diff(x) < 0) and np.all(x > 0)
     np.testing.assert_allclose(rule.level_gap(i), x - rule.level(i + 1), rtol=1e-12)
-    assert rule.eps(4, 120) == pytest.approx((1 / 5 - 1 / 6) * 0.25 / 120)
+    assert rule.sound and rule.fraction == 1.0  # the sound rule epsV_i = 1 / N_i is the default
+    assert rule.eps(4, 120) == pytest.approx((1 / 5 - 1 / 6) / 120)
+    lenient = MarginRule(fraction=0.25)
+    assert not lenient.sound and lenient.eps(4, 120) == pytest.approx((1 / 5 - 1 / 6) * 0.25 / 120)
     assert np.all(rule.eps(i, 80 + 10 * i) > 0)
-    with pytest.raises(ValueError):
-        MarginRule(fraction=1.5)
+    for bad in (0.0, -1.0, float("nan"), float("inf"), 5.0):
+        with pytest.raises(ValueError):
+            MarginRule(fraction=bad)
+    assert MarginRule.from_dict({}).fraction == 0.25  # a header without a fraction is the old default
 
 
 @pytest.mark.parametrize("net", ["mlp", "lstm"])

@@ -40,7 +40,7 @@ class TableCertificate:
     def check_input(self, ts):
         assert ts.states.shape[0] == self.table.size
 
-    def values(self, ts, feed=None):
+    def values(self, ts, feed=None, **_):  # reach_avoid, unsafe: a table has no lift
         return self.table
 
     def eps_of(self, task_index):
@@ -156,19 +156,29 @@ def test_per_task_counts_match_a_naive_loop(cert, oracle, family, model):
     ts = TrajectorySet.concatenate([oracle, rollout(model, RandomPolicy(2, seed=9), range(3, 12), seed=2)])
     r = check(cert, ts, family, threshold=5.0)
     c = cert.values(ts)
+    unsafe = model.violates(ts.states)
+    assert unsafe.any()  # random driving crashes: the reach-avoid checks are exercised
     for row in r.tasks:
         v2 = n2 = 0
+        all_goal = True
         for k in np.flatnonzero(ts.task_index == row.index):
             tr = ts[int(k)]
-            cc = c[ts.state_offsets[k]:ts.state_offsets[k + 1]]
+            a, b = ts.state_offsets[k], ts.state_offsets[k + 1]
+            cc, bad = c[a:b], unsafe[a:b]
+            goal = tr.goal_mask & ~bad  # an unsafe state is never in the goal
             for j in range(tr.n_transitions):
-                if not (tr.goal_mask[j] or tr.goal_mask[j + 1]):
+                if not (goal[j] or goal[j + 1]) or bad[j + 1]:
                     n2 += 1
                     v2 += cc[j] - cc[j + 1] - cert.eps(row.index) <= 0
+            n2 += int(bad.sum())  # one absorbing check per visited unsafe state, always violated
+            v2 += int(bad.sum())
+            all_goal &= bool(goal[-1] and not bad.any())
         n3 = int(np.sum(ts.task_index == row.index)) if np.any(ts.task_index == row.index - 1) else 0
         n3 = min(n3, int(np.sum(ts.task_index == row.index - 1))) if n3 else 0
         assert row.violations[2] == v2 and row.transitions == n2 + n3
-        assert row.passed == (100 * v2 / max(n2 + n3, 1) <= 5.0)
+        allowed = max(1, int(5.0 * (n2 + n3) // 100))
+        assert row.allowance == allowed
+        assert row.passed == (all_goal and v2 <= allowed)
     assert r.n_violations == sum(t.violations[2] + t.violations[3] for t in r.tasks)
 
 
@@ -181,6 +191,8 @@ def test_counterexample_rows_match_violations_one_to_one(cert, oracle, family, m
     # one row per violating transition, same margins
     want = sorted(zip(r.traj2[r.violated2].tolist(),
                       (r.state2 - ts.state_offsets[r.traj2])[r.violated2].tolist(), strict=True))
+    want = sorted(want + list(zip(r.absorbed.tolist(), (r.absorbed_state - ts.state_offsets[r.absorbed]).tolist(),
+                                  strict=True)))  # the absorbing checks at the crash states
     assert sorted(zip(cx.trajectory[cx.condition == 2].tolist(), cx.t[cx.condition == 2].tolist(), strict=True)) == want
     assert np.all(cx.margin <= 0)
     np.testing.assert_allclose(cx.cert_value - cx.next_cert_value - cx.eps, cx.margin, atol=1e-15)
@@ -290,22 +302,31 @@ def assert_solved(t):
     assert t.solved and t.goal_mask[-1]
 
 
-def test_absorbing_failures_flag_episodes_ended_by_a_collision(cert, oracle, family, model):
+def test_reach_avoid_flags_episodes_ended_by_a_collision(cert, oracle, family, model):
     from certify.rollout import replay
 
     donor = oracle[2 * 4]  # task-4 controls replayed from a task-8 start: they crash or stop short
     states, actions, solved, violated_at = replay(model, oracle[2 * 8].states[0], donor.actions, 8)
     assert violated_at is not None and not solved
     crash = make_set(family, [(states, 8)])
-    plain = check(cert, crash, family)
-    absorbing = check(cert, crash, family, unsafe=model.violates)
-    assert absorbing.absorbed.tolist() == [0] and np.allclose(absorbing.margin_absorbed, -cert.eps(8))
-    assert absorbing.count(2) == plain.count(2) + 1 and absorbing.n_checks == plain.n_checks + 1
-    assert absorbing.tasks[0].violations[2] == plain.tasks[0].violations[2] + 1
-    rows = counterexamples(absorbing)
+    plain = check(cert, crash, family, plain=True)
+    reach = check(cert, crash, family)  # the default: the certificate's env gives the unsafe set
+    assert reach.reach_avoid and reach.unsafe_known and not plain.reach_avoid
+    assert reach.absorbed.tolist() == [0] and reach.absorbed_state.tolist() == [len(states) - 1]
+    assert np.allclose(reach.margin_absorbed, -cert.eps(8))
+    # C is at the top level x_8 on the crash state, so the step into it is a violation as well
+    assert reach.values[-1] == MarginRule.level(8) and plain.values[-1] < MarginRule.level(8)
+    assert reach.margin2[-1] < 0
+    assert reach.count(2) == plain.count(2) + 1 + int(plain.margin2[-1] > 0)
+    assert reach.n_checks == plain.n_checks + 1
+    assert reach.ended.tolist() == ["unsafe"] == plain.ended.tolist()  # what happened, either way
+    assert not reach.certified.any() and not reach.tasks[0].passed
+    rows = counterexamples(reach)
     last = (rows.condition == 2) & (rows.t == len(states) - 1)
     assert last.sum() == 1 and np.isnan(rows.actions[last]).all()
     np.testing.assert_array_equal(rows.observations[last][0], states[-1])
-    assert len(rows) == absorbing.count(1) + absorbing.count(2) + absorbing.count(3)
+    assert len(rows) == reach.count(1) + reach.count(2) + reach.count(3)
+    # the old spelling (an explicit predicate) is the same check
+    assert check(cert, crash, family, unsafe=model.violates).count(2) == reach.count(2)
     # solving trajectories are never absorbed
-    assert check(cert, oracle, family, unsafe=model.violates).absorbed.size == 0
+    assert check(cert, oracle, family).absorbed.size == 0

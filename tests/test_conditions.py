@@ -28,6 +28,9 @@ class Family:
     def split(self, i):
         return "train" if i < 2 else "test"
 
+    def horizon(self, i):
+        return 80 + 10 * i
+
 
 @st.composite
 def trajectory_sets(draw, recorded: bool | None = None):
@@ -109,4 +112,5 @@ def test_levels_gaps_and_eps_agree_across_array_libraries(i):
     t = torch.tensor([float(i)], dtype=torch.float64)
     assert float(level_gap(t)) == MarginRule.level_gap(i) and float(level(t)) == MarginRule.level(i)
     assert structured_value(0.0, float(i)) == MarginRule.level(i + 1)
-    assert MarginRule().eps(i, 100) == MarginRule.level_gap(i) * (0.25 / 100)
+    assert MarginRule().eps(i, 100) == MarginRule.level_gap(i) * (1 / 100)  # the sound default, f = 1
+    assert MarginRule(fraction=0.25).eps(i, 100) == MarginRule.level_gap(i) * (0.25 / 100)

@@ -13,9 +13,11 @@ environment state s_j, the action a_j, the state s_{j+1}) plus ``agent``,
   task_index i+1, t = 0, margin C(last, i) - C(first, i+1), eps 0;
 - condition 1: the state s_j (with a_j, s_{j+1} where they exist, NaN otherwise),
   margin = C(s_j), eps 0;
-- condition 2, absorbing step (``check(..., unsafe=...)`` only): observation = next
-  observation = the last state s_T of an episode ended by a constraint violation,
-  no action (NaN), t = T, margin -eps_i.
+- condition 2, absorbing step (reach-avoid checks, the default): observation = next
+  observation = a visited unsafe state s_t (an episode ended by a constraint
+  violation: its last state), no action (NaN), t, margin -eps_i. (The transition
+  into that state is a condition-2 row of its own when it is violated, which it
+  always is for a structured certificate.)
 
 Rows are ordered by trajectory, then t, then condition. The file's metadata
 carries the certificate's sha256 and the env id.
@@ -77,10 +79,9 @@ def counterexamples(result: CheckResult, agent: str = "", certificate_sha256: st
     s2 = result.state2[tr2]
     # condition 3
     p3 = np.flatnonzero(result.violated3)
-    # condition 2, absorbing steps of episodes ended by a constraint violation
-    ab = result.absorbed[~(result.margin_absorbed > 0)]
-    ab_margin = result.margin_absorbed[~(result.margin_absorbed > 0)]
-    s_ab = so[ab + 1] - 1
+    # condition 2, absorbing steps at the visited unsafe states
+    flagged = result.violated_absorbed
+    ab, s_ab, ab_margin = result.absorbed[flagged], result.absorbed_state[flagged], result.margin_absorbed[flagged]
     # condition 1
     s1 = np.flatnonzero(result.violated1)
     k1 = traj_of_state[s1]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from itertools import combinations_with_replacement
 from pathlib import Path
 from typing import Any
@@ -22,8 +23,9 @@ from torch import nn
 
 from certify.certificates.errors import CertificateError
 from certify.certificates.features import task_runs
+from certify.certificates.models import unsafe_predicate
 from certify.certificates.networks import QuadraticFeatures
-from certify.conditions import MarginRule, eps_of_tasks, level_gap, structured_value
+from certify.conditions import MarginRule, eps_of_tasks, level_gap, structured_value, top_level
 from certify.files import atomic_path
 
 
@@ -79,11 +81,25 @@ class ConvexCertificate:
     def offset(self, i: int) -> float:
         return self.offsets.get(int(i), self.offsets[max(self.offsets)])
 
-    def values_at(self, states: np.ndarray, i: int) -> np.ndarray:
-        phi = FEATURE_BASES[self.basis](self.relative(np.asarray(states, dtype=np.float64), int(i)))
+    @cached_property
+    def unsafe_set(self) -> Callable[[np.ndarray], np.ndarray] | None:
+        """The environment's constraint predicate (``model.violates``), or None without an environment."""
+        return unsafe_predicate(self.env, self.family_params)
+
+    def values_at(self, states: np.ndarray, i: int, *, reach_avoid: bool = True,
+                  unsafe: np.ndarray | None = None) -> np.ndarray:
+        """C(s, i); the ``levels`` structure is x_i on unsafe states (reach-avoid, as ``Certificate.values_at``)."""
+        states = np.asarray(states, dtype=np.float64)
+        phi = FEATURE_BASES[self.basis](self.relative(states, int(i)))
         if self.structure == "levels":
-            return structured_value(phi @ self.weights, float(i))
+            if reach_avoid and unsafe is None and self.unsafe_set is not None:
+                unsafe = np.asarray(self.unsafe_set(states), dtype=bool).reshape(-1)
+            return structured_value(phi @ self.weights, float(i), unsafe if reach_avoid else None)
         return phi @ self.weights + self.offset(i)
+
+    def top_level(self, task_index: np.ndarray) -> np.ndarray | None:
+        """x_i for the ``levels`` structure (its lift on unsafe states), else None."""
+        return top_level(task_index) if self.structure == "levels" else None
 
     # --- what the empirical checker needs ----------------------------------------------------------
     def check_input(self, ts: Any) -> None:
@@ -91,11 +107,15 @@ class ConvexCertificate:
             raise CertificateError(f"the certificate ({self.kind}) expects states of dimension {self.state_dim}, "
                                    f"the trajectory set has dimension {ts.state_dim}")
 
-    def values(self, ts: Any, feed: str | None = None) -> np.ndarray:
-        """C at every state of a trajectory set (flat, aligned with ``ts.states``)."""
+    def values(self, ts: Any, feed: str | None = None, *, reach_avoid: bool = True,
+               unsafe: np.ndarray | None = None) -> np.ndarray:
+        """C at every state of a trajectory set (flat, aligned with ``ts.states``); reach-avoid as ``values_at``."""
         out = np.empty(len(ts.states), dtype=np.float64)
+        if reach_avoid and unsafe is None and self.structure == "levels" and self.unsafe_set is not None:
+            unsafe = np.asarray(self.unsafe_set(ts.states), dtype=bool).reshape(-1)
         for a, b, i in task_runs(np.repeat(ts.task_index, ts.lengths)):
-            out[a:b] = self.values_at(ts.states[a:b], i)
+            out[a:b] = self.values_at(ts.states[a:b], i, reach_avoid=reach_avoid,
+                                      unsafe=None if unsafe is None else unsafe[a:b])
         return out
 
     def eps_of(self, task_index: np.ndarray) -> np.ndarray:

@@ -37,13 +37,16 @@ def header_of(cert: Any) -> dict:
         hidden, layers = linears[0].out_features, len(linears) - 1
     else:
         hidden, layers = net.lstm.hidden_size, net.lstm.num_layers
+    sizes = {"input_dim": cert.features.input_dim, "hidden": hidden, "layers": layers}
+    if getattr(net, "readout", None):
+        sizes["readout"] = net.readout
     return {
         "format": FORMAT,
         "version": VERSION,
         "kind": cert.kind,
         "param": cert.param,
         "model": cert.model,
-        "sizes": {"input_dim": cert.features.input_dim, "hidden": hidden, "layers": layers},
+        "sizes": sizes,
         "features": cert.features.to_dict(),
         "margins": cert.margins.to_dict(),
         "eps": cert.eps_table(),

@@ -5,15 +5,22 @@ Parameterizations (``PARAMETERIZATIONS``):
 - ``structured`` (default): C(s, i) = x_{i+1} + (x_i - x_{i+1}) V(s, i), with the
   fixed levels x_i = 1/(1+i) of ``certify.conditions`` and a learned progress
   V = delta + (1 - 2 delta) sigmoid(net) in (0, 1) (delta = 1e-6, computed in
-  float64, so V never rounds to 0 or 1). Then x_{i+1} < C(s, i) < x_i for every
-  state: condition 1 (C >= 0) and condition 3 (C(s, i) > x_{i+1} > C(t, i+1))
+  float64, so V never rounds to 0 or 1). Reach-avoid (the default of ``values``
+  and ``values_at``): on unsafe states (the certificate's environment's
+  ``model.violates``; a certificate naming no environment has no unsafe set)
+  C = x_i, the top of task i's level range. Then x_{i+1} < C(s, i) <= x_i for every
+  state: condition 1 (C >= 0) and condition 3 (C(s, i) > x_{i+1} >= C(t, i+1))
   hold by construction, for every state and every task index, and the checker
   asserts them. Condition 2 with eps_i = (x_i - x_{i+1}) epsV_i is "V drops by
-  epsV_i per step". This generalizes Theorem 3.3's construction, where V is the
-  remaining fraction (l_i - j) / l_i of the trajectory.
+  epsV_i per step", and entering the unsafe set is a condition-2 violation (C
+  jumps to x_i). This generalizes Theorem 3.3's construction, where V is the
+  remaining fraction (l_i - j) / l_i of the trajectory. Training never sees the
+  lift: a certificate is trained on trajectories that solve their tasks, whose
+  states are all safe.
 - ``paper``: a free C(s, i) = softplus(net) >= 0 over (relative state, task
   index), trained on conditions 2 and 3 with the paper's hinge loss, for
-  reproduction. It fails on unseen tasks, and this is measured, not hidden. With
+  reproduction. It has no top level: its reach-avoid view is the checker's
+  absorbing rule only (``verifiers.empirical``). It fails on unseen tasks, and this is measured, not hidden. With
   a fixed eps it collapses to the softplus floor (RESEARCH.md). With our eps rule
   the margins shrink with i, so it does not; instead C flattens beyond the
   training indices. On path-follower trajectories the MLP's C runs 1.34 -> 0.89
@@ -30,7 +37,9 @@ task index i >= 0 is a valid input.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Protocol
 
@@ -42,16 +51,30 @@ from certify.certificates.errors import CertificateError
 from certify.certificates.features import FeatureMap, raw_features
 from certify.certificates.io import save_certificate
 from certify.certificates.networks import FEEDS, ElementwiseAffine, sequence_layouts
-from certify.conditions import MarginRule, eps_of_tasks, level_gap, structured_range, structured_value
+from certify.conditions import (
+    DELTA,
+    MarginRule,
+    eps_of_tasks,
+    level_gap,
+    structured_range,
+    structured_value,
+    top_level,
+)
 from certify.errors import UnknownNameError
 from certify.tasks import TaskFamily
 from certify.trajectories import TrajectorySet
 
-DELTA = 1e-6
-"""How far the structured progress V stays from 0 and 1."""
-
 CHUNK = 1 << 16
 """States per forward-pass block of an MLP certificate (bounded memory for large sets, cache-friendly)."""
+
+
+def unsafe_predicate(env: str | None, family_params: dict) -> Callable[[np.ndarray], np.ndarray] | None:
+    """The constraint predicate ``model.violates`` of environment ``env`` (None when no environment is named)."""
+    if not env:
+        return None
+    from certify.envs import make_model  # the env layer is imported only when a certificate asks
+
+    return make_model(env, **(family_params or {})).violates
 
 
 class Parameterization(Protocol):
@@ -64,8 +87,10 @@ class Parameterization(Protocol):
     def uses_index(self, family: TaskFamily) -> bool:
         """Whether the network needs the task index as an input feature."""
 
-    def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule) -> torch.Tensor:
-        """C(s, i) from the network output ``out`` and the per-state task index ``task``."""
+    def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule,
+                  unsafe: torch.Tensor | None = None) -> torch.Tensor:
+        """C(s, i) from the network output ``out`` and the per-state task index ``task`` (``unsafe``: the
+        reach-avoid lift's mask, where the parameterization has a top level)."""
 
     def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
         """Per-task divisor of the hinge terms (so tasks weigh alike in the loss)."""
@@ -74,7 +99,10 @@ class Parameterization(Protocol):
         """``transform`` for task i as layers ``verifiers.bounds`` can bound (float64): network output -> C."""
 
     def value_range(self, task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        """Exclusive (lower, upper) bounds of C per task index that hold by construction, or None."""
+        """Exclusive (lower, upper) bounds of C on safe states per task index that hold by construction, or None."""
+
+    def top(self, task_index: np.ndarray) -> np.ndarray | None:
+        """C on unsafe states (the reach-avoid lift), per task index, or None (no top level)."""
 
 
 @dataclass(frozen=True)
@@ -88,9 +116,11 @@ class Structured:
     def progress(self, out: torch.Tensor) -> torch.Tensor:
         return DELTA + (1.0 - 2.0 * DELTA) * torch.sigmoid(out)
 
-    def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule) -> torch.Tensor:
+    def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule,
+                  unsafe: torch.Tensor | None = None) -> torch.Tensor:
         # the levels are the rule's (certify.conditions); the rule has no other say in C
-        return structured_value(self.progress(out), task.to(out.dtype))
+        return structured_value(self.progress(out), task.to(out.dtype),
+                                None if unsafe is None else unsafe.to(out.dtype))
 
     def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
         return np.asarray(rule.level_gap(task), dtype=np.float64)
@@ -104,6 +134,9 @@ class Structured:
     def value_range(self, task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         return structured_range(task_index)
 
+    def top(self, task_index: np.ndarray) -> np.ndarray | None:
+        return top_level(task_index)
+
 
 @dataclass(frozen=True)
 class Paper:
@@ -113,8 +146,9 @@ class Paper:
     def uses_index(self, family: TaskFamily) -> bool:
         return True
 
-    def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule) -> torch.Tensor:
-        return nn.functional.softplus(out)
+    def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule,
+                  unsafe: torch.Tensor | None = None) -> torch.Tensor:
+        return nn.functional.softplus(out)  # no top level: the lift does not apply
 
     def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
         return np.ones(np.shape(task), dtype=np.float64)
@@ -123,6 +157,9 @@ class Paper:
         return [nn.Softplus()]
 
     def value_range(self, task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        return None
+
+    def top(self, task_index: np.ndarray) -> np.ndarray | None:
         return None
 
 
@@ -195,8 +232,23 @@ class Certificate:
         return eps_of_tasks(self.eps, task_index)
 
     def bounds(self, task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        """(lower, upper) exclusive bounds of C for each task index, if the parameterization has them."""
+        """(lower, upper) exclusive bounds of C on safe states for each task index, if the parameterization
+        has them."""
         return self.parameterization.value_range(task_index)
+
+    def top_level(self, task_index: np.ndarray) -> np.ndarray | None:
+        """C on unsafe states for each task index (x_i, structured), or None (no top level: paper)."""
+        return self.parameterization.top(task_index)
+
+    @cached_property
+    def unsafe_set(self) -> Callable[[np.ndarray], np.ndarray] | None:
+        """The unsafe-set predicate on states: the environment's constraints (``model.violates`` of
+        ``certify.envs.make_model(env, **family_params)``), or None for a certificate naming no environment."""
+        return unsafe_predicate(self.env, self.family_params)
+
+    def unsafe_mask(self, states: np.ndarray) -> np.ndarray | None:
+        """Which states are unsafe (bool), or None without an unsafe set."""
+        return None if self.unsafe_set is None else np.asarray(self.unsafe_set(states), dtype=bool).reshape(-1)
 
     def eps_table(self, indices: list[int] | None = None) -> dict[str, float]:
         """eps per task ("0": eps_0, ...), for the family's tasks 0..n_tasks-1 unless given."""
@@ -225,18 +277,31 @@ class Certificate:
                 out[torch.from_numpy(layout.index[layout.mask])] = batch[torch.from_numpy(layout.mask)]
             return out
 
-    def values(self, ts: TrajectorySet, feed: str | None = None) -> np.ndarray:
+    def _lift(self, states: np.ndarray, reach_avoid: bool, unsafe: np.ndarray | None) -> torch.Tensor | None:
+        """The reach-avoid mask as a tensor (None: plain Definition 3.2, or no unsafe set)."""
+        if not reach_avoid:
+            return None
+        mask = self.unsafe_mask(states) if unsafe is None else np.asarray(unsafe, dtype=bool).reshape(-1)
+        return None if mask is None else torch.from_numpy(mask)
+
+    def values(self, ts: TrajectorySet, feed: str | None = None, *, reach_avoid: bool = True,
+               unsafe: np.ndarray | None = None) -> np.ndarray:
         """C at every state of ``ts`` (float64, flat, aligned with ``ts.states``).
 
         The LSTM is fed each trajectory alone with its task index (``feed="single"``)
-        unless ``feed="concatenated"`` (the paper's feeding) is asked for.
+        unless ``feed="concatenated"`` (the paper's feeding) is asked for. With
+        ``reach_avoid`` (default) a structured certificate is x_i on unsafe states (``unsafe``:
+        the mask, else the certificate's own ``unsafe_set``); ``reach_avoid=False``: plain Definition 3.2.
         """
         out = self.network_outputs(ts, feed).to(torch.float64)
         task = torch.from_numpy(np.repeat(ts.task_index, ts.lengths))
-        return self.parameterization.transform(out, task, self.margins).numpy()
+        lift = self._lift(ts.states, reach_avoid, unsafe)
+        return self.parameterization.transform(out, task, self.margins, lift).numpy()
 
-    def values_at(self, states: np.ndarray, task_index: int | np.ndarray) -> np.ndarray:
-        """C(s, i) for arbitrary states (MLP certificates only: a true function of (s, i))."""
+    def values_at(self, states: np.ndarray, task_index: int | np.ndarray, *, reach_avoid: bool = True,
+                  unsafe: np.ndarray | None = None) -> np.ndarray:
+        """C(s, i) for arbitrary states (MLP certificates only: a true function of (s, i)); reach-avoid as in
+        ``values``."""
         if getattr(self.network, "sequential", False):
             raise CertificateError("an LSTM certificate has values only along sequences; use values(trajectory set)")
         states = np.asarray(states, dtype=np.float64)
@@ -245,7 +310,9 @@ class Certificate:
         x = torch.from_numpy(self.features(states[order], task[order], self.family))
         with torch.inference_mode():
             out = self.network(x).to(torch.float64)
-        vals = self.parameterization.transform(out, torch.from_numpy(task[order].copy()), self.margins).numpy()
+        lift = self._lift(states, reach_avoid, unsafe)
+        vals = self.parameterization.transform(out, torch.from_numpy(task[order].copy()), self.margins,
+                                               None if lift is None else lift[torch.from_numpy(order)]).numpy()
         res = np.empty_like(vals)
         res[order] = vals
         return res

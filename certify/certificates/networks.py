@@ -5,12 +5,25 @@ state (a logit for the ``structured`` progress, a pre-softplus value for the
 ``paper`` certificate):
 
 - ``mlp``: a true function of (s, i); ``forward(x)`` takes (..., d).
-- ``lstm``: as in the paper, a recurrent net over a sequence of states;
-  ``forward(x)`` takes (B, T, d) and returns (B, T). Its value at a state depends
-  on the states before it in the sequence it is fed: by default each trajectory
-  alone (so C(s_j, i) is a function of s_0..s_j and i), optionally the paper's
-  concatenation of one trajectory per task in task order (then it also depends
-  on the earlier tasks' trajectories). ``SequenceLayout`` builds those batches.
+- ``lstm``: a recurrent net over a sequence of states; ``forward(x)`` takes
+  (B, T, d) and returns (B, T). Two read-outs (``READOUTS``):
+
+  - ``context`` (default): the LSTM reads only the sequence's first state (its
+    features carry the task), giving a context h; the output at step t is an MLP
+    of (h, x_t). So C(s_t, i) is a function of s_t given (s_0, i): it cannot
+    decrease by itself, a stalled trajectory (every state repeated) shows C equal
+    (margin -eps, a violation) and a loop returns to an earlier value (its
+    decreases sum to 0, so one is a violation), as for the MLP.
+  - ``recurrent`` (the paper's): the output at step t reads the LSTM's hidden
+    state after x_0..x_t. Its value can fall while the agent stands still (the
+    hidden state counts steps: RESEARCH.md section 4 measured a stalled
+    trajectory with only 20.8 % of its transitions flagged). The paper's
+    ``concatenated`` feeding trains this read-out by default.
+
+  Which sequence it is fed: by default each trajectory alone, optionally the
+  paper's concatenation of one trajectory per task in task order (then the
+  context, or the hidden state, also depends on the earlier tasks'
+  trajectories). ``SequenceLayout`` builds those batches.
 """
 
 from __future__ import annotations
@@ -71,19 +84,36 @@ class MLPNet(nn.Module):
         return self.body(x).squeeze(-1)
 
 
+READOUTS = ("context", "recurrent")
+
+
 class LSTMNet(nn.Module):
-    """LSTM (batch first) followed by a linear read-out: (B, T, d) -> (B, T)."""
+    """LSTM (batch first) and a read-out (``READOUTS``, module docstring): (B, T, d) -> (B, T).
+
+    ``context``: h = LSTM(x_0) (the first state only), out_t = MLP([h, x_t]) (tanh, ``hidden`` x 2);
+    ``recurrent``: out_t = Linear(LSTM(x_0..x_t)).
+    """
 
     sequential = True
 
-    def __init__(self, input_dim: int, hidden: int = 32, layers: int = 1):
+    def __init__(self, input_dim: int, hidden: int = 32, layers: int = 1, readout: str = "context"):
         super().__init__()
+        if readout not in READOUTS:
+            raise UnknownNameError(f"unknown LSTM read-out {readout!r}; choose one of: {', '.join(READOUTS)}")
+        self.readout = readout
         self.lstm = nn.LSTM(input_dim, hidden, num_layers=layers, batch_first=True)
-        self.head = nn.Linear(hidden, 1)
+        if readout == "context":
+            self.head = nn.Sequential(nn.Linear(hidden + input_dim, hidden), nn.Tanh(), nn.Linear(hidden, hidden),
+                                      nn.Tanh(), nn.Linear(hidden, 1))
+        else:
+            self.head = nn.Linear(hidden, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        out, _ = self.lstm(x)
-        return self.head(out).squeeze(-1)
+        if self.readout == "recurrent":
+            out, _ = self.lstm(x)
+            return self.head(out).squeeze(-1)
+        context, _ = self.lstm(x[:, :1])  # the start only: nothing after s_0 reaches the recurrent part
+        return self.head(torch.cat([context.expand(-1, x.shape[1], -1), x], dim=-1)).squeeze(-1)
 
 
 @dataclass(frozen=True)
@@ -107,9 +137,12 @@ def network_spec(name: str) -> NetworkSpec:
     return NETWORKS[name]
 
 
-def build_network(name: str, input_dim: int, hidden: int | None = None, layers: int | None = None) -> nn.Module:
+def build_network(name: str, input_dim: int, hidden: int | None = None, layers: int | None = None,
+                  readout: str | None = None) -> nn.Module:
+    """A network of kind ``name``; ``readout`` (LSTM only, ``READOUTS``; default "context")."""
     spec = network_spec(name)
-    return spec.factory(input_dim, hidden=hidden or spec.hidden, layers=layers or spec.layers)
+    extra = {} if readout is None or not spec.factory.sequential else {"readout": readout}
+    return spec.factory(input_dim, hidden=hidden or spec.hidden, layers=layers or spec.layers, **extra)
 
 
 # --- feeding sequences to the LSTM --------------------------------------------------------------

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import time
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 import torch
@@ -37,11 +37,13 @@ from certify.certificates.features import FeatureMap
 from certify.certificates.models import Certificate, CertificateError, parameterization
 from certify.certificates.networks import build_network, network_spec, sequence_layouts
 from certify.conditions import (
+    MARGIN_PRESETS,
     MarginRule,
     boundary_margin,
     boundary_pairs,
     decrease_margin,
     decrease_transitions,
+    default_slack,
     violated,
 )
 from certify.options import from_kwargs
@@ -60,12 +62,17 @@ class TrainingConfig:
         lr: Adam learning rate (default per network: mlp 3e-3, lstm 1e-2).
         min_steps: epochs before the stopping test applies.
         max_steps: cap on the epochs.
-        slack: the hinge's margin is (1 + slack) eps_i, so the trained margins exceed eps_i. The default 3
-            matters for unseen tasks: on Car-Parking path-follower trajectories slack 1 left 6-7 % oracle
-            violations on tasks 5..19 (where the S-curve is compressed in relative x), slack 3 gave 0-0.2 %.
+        slack: the hinge's margin is (1 + slack) eps_i, so the trained margins exceed eps_i. Default (None):
+            ``certify.conditions.default_slack(fraction)``, (1 + slack) f = max(1, 1.25 f): 0.25 for the sound
+            f = 1, 3 for the lenient f = 0.25. A large slack matters for unseen tasks (with f = 0.25 on
+            Car-Parking path-follower trajectories slack 1 left 6-7 % oracle violations on tasks 5..19, where
+            the S-curve is compressed in relative x, slack 3 0-0.2 %), but the trained drop of V over an oracle
+            trajectory of l transitions, (1 + slack) f l / N_i, must stay below 1.
         stop_margin: stop once every training margin C_j - C_{j+1} - eps_i exceeds stop_margin * eps_i.
-        fraction: f of the margin rule epsV_i = f / N_i.
+        fraction: f of the margin rule epsV_i = f / N_i (default 1, "sound"; 0.25 is "lenient").
         feed: LSTM feeding, "single" (each trajectory alone, default) or "concatenated" (the paper's).
+        readout: LSTM read-out, "context" (C a function of the state given the start and the task: stall-proof)
+            or "recurrent" (the paper's); default (None): "recurrent" with the concatenated feed, else "context".
         threads: torch intra-op threads while training (restored afterwards); the default 1 is both
             deterministic across machines and fastest for these small full batches (on a shared
             2-core machine two threads made a 1500 x 64 linear layer 10x slower).
@@ -76,10 +83,11 @@ class TrainingConfig:
     lr: float | None = None
     min_steps: int = 100
     max_steps: int = 5000
-    slack: float = 3.0
+    slack: float | None = None
     stop_margin: float = 0.1
-    fraction: float = 0.25
+    fraction: float = MARGIN_PRESETS["sound"]
     feed: str = "single"
+    readout: str | None = None
     threads: int = 1
 
     @classmethod
@@ -87,6 +95,11 @@ class TrainingConfig:
         cfg = from_kwargs(cls, kwargs, "training option")
         if cfg.min_steps < 0 or cfg.max_steps < 1 or cfg.min_steps > cfg.max_steps:
             raise ValueError(f"need 0 <= min_steps <= max_steps, max_steps >= 1; got {cfg.min_steps}, {cfg.max_steps}")
+        MarginRule(cfg.fraction)  # refuses a fraction outside the rule's range
+        if cfg.slack is None:
+            cfg = replace(cfg, slack=default_slack(cfg.fraction))
+        if cfg.readout is None:
+            cfg = replace(cfg, readout="recurrent" if cfg.feed == "concatenated" else "context")
         if cfg.slack < 0 or cfg.stop_margin < 0:
             raise ValueError("slack and stop_margin must be non-negative")
         return cfg
@@ -210,7 +223,7 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
     fmap = FeatureMap.fit(ts.states, task_of_state, family, use_relative=True, use_index=par.uses_index(family))
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        net = build_network(model, fmap.input_dim, cfg.hidden, cfg.layers)
+        net = build_network(model, fmap.input_dim, cfg.hidden, cfg.layers, cfg.readout)
     meta = ts.meta or {}
     cert = Certificate(net, model, param, fmap, rule, family, feed=cfg.feed, env=meta.get("env"),
                        family_params=dict(meta.get("params") or {}))

@@ -6,6 +6,7 @@ The work is the library's: ``certify.evaluation.check_trajectories`` and ``check
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import typer
@@ -14,16 +15,31 @@ from rich.table import Table
 from certify.cli.common import callbacks, console, fail, tasks_option
 
 
+def ended_label(ended: dict) -> str:
+    """e.g. "3 goal, 1 unsafe": the non-zero ``ended`` counts."""
+    return ", ".join(f"{n} {e}" for e, n in ended.items() if n) or "-"
+
+
 def result_table(result, title: str) -> Table:
-    """Per task: split, trajectories, solved, checks, violations by condition, violation %, passed, min margin."""
+    """Per task: split, trajectories, solved, certified, ended, checks, violations by condition, violation %,
+    passed, min margin."""
     table = Table(title=title)
-    for col in ("task", "split", "traj.", "solved", "checks", "c1", "c2", "c3", "viol. %", "passed", "min margin"):
+    for col in ("task", "split", "traj.", "solved", "certified", "ended", "checks", "c1", "c2", "c3", "viol. %",
+                "passed", "min margin"):
         table.add_column(col, justify="right")
     for t in result.tasks:
-        table.add_row(str(t.index), t.split, str(t.trajectories), str(t.solved), str(t.transitions),
-                      str(t.violations[1]), str(t.violations[2]), str(t.violations[3]), f"{t.violation_pct:.2f}",
-                      "yes" if t.passed else "[red]no[/]", "-" if t.min_margin is None else f"{t.min_margin:.3g}")
+        table.add_row(str(t.index), t.split, str(t.trajectories), str(t.solved), str(t.certified),
+                      ended_label(t.ended), str(t.transitions), str(t.violations[1]), str(t.violations[2]),
+                      str(t.violations[3]), f"{t.violation_pct:.2f}", "yes" if t.passed else "[red]no[/]",
+                      "-" if t.min_margin is None else f"{t.min_margin:.3g}")
     return table
+
+
+def percentage(value: float | None) -> float | None:
+    """``--fail-over``: a percentage, refused at parse time when NaN or negative."""
+    if value is not None and (math.isnan(value) or value < 0):
+        raise typer.BadParameter(f"expected a percentage >= 0, got {value}")
+    return value
 
 
 def check_command(
@@ -43,13 +59,18 @@ def check_command(
     threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
     fmt: str = typer.Option("parquet", "--format", help="counterexample file format: parquet or npz"),
     feed: str | None = typer.Option(None, "--feed", help="LSTM feeding: single or concatenated"),
-    fail_over: float | None = typer.Option(None, "--fail-over", help="exit 1 if the test violation % exceeds this"),
-    absorbing: bool = typer.Option(False, "--absorbing", help="count an episode ended by a constraint violation "
-                                   "as absorbed there: one condition-2 violation (an extension of Definition 3.2)"),
+    fail_over: float | None = typer.Option(None, "--fail-over", callback=percentage,
+                                           help="exit 1 if the test violation % exceeds this or a test task did "
+                                                "not pass (a task passes when all its trajectories ended in the "
+                                                "goal and its violations are within the threshold)"),
+    plain: bool = typer.Option(False, "--plain", help="plain Definition 3.2: no reach-avoid (unsafe states are "
+                               "neither lifted to the top level nor absorbing)"),
+    absorbing: bool = typer.Option(False, "--absorbing", help="accepted alias of the default reach-avoid check "
+                                   "(an episode ended by a constraint violation is absorbed there: a violation)"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
 ) -> None:
     """Check trajectories, or an agent's rollouts, against a certificate (Definition 3.2)."""
-    from certify.evaluation import certificate_constraints, check_trajectories, load_certificate_file
+    from certify.evaluation import check_trajectories, load_certificate_file
     from certify.trajectories import TrajectorySet
     from verifiers.counterexamples import WRITERS
 
@@ -57,9 +78,11 @@ def check_command(
         fail("give exactly one of --trajectories FILE or --agent SPEC")
     if fmt not in WRITERS:
         fail(f"--format: unknown format {fmt!r}; choose one of: {', '.join(sorted(WRITERS))}")
+    if plain and absorbing:
+        fail("--plain and --absorbing contradict each other (--absorbing is the default reach-avoid check)")
     if agent is not None:
         art, title = _check_agent(agent, env, certificate, output, tasks, episodes, seed, trust_agent, stochastic,
-                                  threshold, fmt, quiet, absorbing, feed)
+                                  threshold, fmt, quiet, plain, feed)
     else:
         if certificate is None:
             fail("--trajectories needs --certificate")
@@ -67,7 +90,7 @@ def check_command(
         cert = load_certificate_file(certificate)
         art = check_trajectories(ts, cert, output, threshold=threshold, certificate_path=certificate, fmt=fmt,
                                  feed=feed, inputs={"trajectories": trajectories, "certificate": certificate},
-                                 unsafe=certificate_constraints(cert) if absorbing else None)
+                                 plain=plain)
         title = f"{trajectories.name} against {cert.kind} (threshold {threshold:g} %)"
     console.print(result_table(art.result, title))
     s = art.report["summary"]
@@ -75,16 +98,23 @@ def check_command(
                   f"test {s['test']['violation_pct']:.2f} %; {s['passed']}/{s['tasks']} tasks passed; "
                   f"{s['solved']}/{s['trajectories']} trajectories solved; "
                   f"{100 * s['zero_violation_share']:.0f} % of trajectories without violation")
+    console.print(f"{s['certified']}/{s['trajectories']} trajectories certified ({s['certified_unsolved']} of them "
+                  f"unsolved); ended: {ended_label(s['ended'])}; verdict "
+                  f"{'sound' if s['sound'] else '[yellow]not sound[/] (a certified trajectory need not have solved)'}")
     console.print(f"wrote {', '.join(str(f) for f in art.files)}")
     if fail_over is not None and s["test"]["transitions"] == 0:
         fail("--fail-over gates on the test tasks' violation %, but no test-task transition was checked")
     if fail_over is not None and s["test"]["violation_pct"] > fail_over:
         console.print(f"test violation % {s['test']['violation_pct']:.2f} exceeds --fail-over {fail_over:g}")
         raise typer.Exit(1)
+    failed = [t.index for t in art.result.tasks if t.split == "test" and not t.passed]
+    if fail_over is not None and failed:
+        console.print(f"--fail-over: test tasks {', '.join(map(str, failed))} did not pass")
+        raise typer.Exit(1)
 
 
 def _check_agent(spec, env, certificate, output, tasks, episodes, seed, trust, stochastic, threshold, fmt, quiet,
-                 absorbing=False, feed=None):
+                 plain=False, feed=None):
     """Roll the agent out and check it (one agent, one certificate: files directly under ``output``)."""
     from certify.envs import make_model
     from certify.evaluation import check_agent, load_agents, resolve_certificates
@@ -95,7 +125,7 @@ def _check_agent(spec, env, certificate, output, tasks, episodes, seed, trust, s
     cb = callbacks(quiet)
     (bundle,) = resolve_certificates(model, [certificate] if certificate else [], cb["notify"])
     run = check_agent(loaded, model, bundle, indices, episodes, seed, output, threshold=threshold, fmt=fmt,
-                      unsafe=model.violates if absorbing else None, feed=feed, **cb)
+                      plain=plain, feed=feed, **cb)
     art = run.checks[bundle.label]
     return art, f"{run.name} on {env} against {bundle.label} {art.result.certificate_kind} " \
                 f"(threshold {threshold:g} %)"

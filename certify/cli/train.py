@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -76,6 +77,10 @@ def train_command(
     max_steps: int = typer.Option(5000, "--max-steps", min=1, help="cap on training epochs"),
     min_steps: int = typer.Option(100, "--min-steps", min=0, help="epochs before the stopping test applies"),
     feed: str = typer.Option("single", "--feed", help="LSTM feeding: single (each trajectory alone) or concatenated"),
+    margin: str = typer.Option("sound", "--margin", help="margin rule epsV_i = f / N_i: sound (f = 1: a certified "
+                               "trajectory provably reached the goal) or lenient (f = 0.25)"),
+    fraction: float | None = typer.Option(None, "--fraction", help="the margin fraction f itself (overrides "
+                                          "--margin; f >= 1 is sound)"),
 ) -> None:
     """Train a certificate (Definition 3.2) and print epochs, final loss, training violations and time."""
     import numpy as np
@@ -83,6 +88,7 @@ def train_command(
     from certify.certificates import certificate_sha256, train_certificate
     from certify.certificates.models import PARAMETERIZATIONS
     from certify.certificates.networks import NETWORKS
+    from certify.conditions import MARGIN_PRESETS
 
     if model == "convex":  # convex synthesis (verifiers.convex): its own small branch
         return train_convex(trajectories, param, output, tasks, env)
@@ -92,13 +98,19 @@ def train_command(
         fail(f"--param: unknown parameterization {param!r}; choose one of: {', '.join(sorted(PARAMETERIZATIONS))}")
     if min_steps > max_steps:
         fail(f"--min-steps ({min_steps}) exceeds --max-steps ({max_steps})")
+    if margin not in MARGIN_PRESETS:
+        fail(f"--margin: unknown margin rule {margin!r}; choose one of: {', '.join(sorted(MARGIN_PRESETS))}")
+    if fraction is not None and not (math.isfinite(fraction) and 0 < fraction <= 4):
+        fail(f"--fraction: expected a margin fraction in (0, 4], got {fraction}")
+    f = MARGIN_PRESETS[margin] if fraction is None else fraction
     train, family = _training_set(trajectories, env, tasks)
     t0 = time.perf_counter()
     cert, log = train_certificate(train, family, model=model, param=param, seed=seed, max_steps=max_steps,
-                                  min_steps=min_steps, feed=feed)
+                                  min_steps=min_steps, feed=feed, fraction=f)
     elapsed = time.perf_counter() - t0
     cert.save(output)
-    table = Table(title=f"certificate {cert.kind}, seed {seed}")
+    table = Table(title=f"certificate {cert.kind}, seed {seed}, margin f = {f:g} "
+                        f"({'sound' if cert.margins.sound else 'lenient: not sound'})")
     for col in ("traj.", "tasks", "transitions", "epochs", "final loss", "train viol.", "time s"):
         table.add_column(col, justify="right")
     table.add_row(str(len(train)), ",".join(map(str, np.unique(train.task_index))), str(log.transitions),

@@ -40,12 +40,26 @@ one box height; in the state's coordinates
 Task 0 starts at (-0.3, 0.48), uniform within +-(0.01, 0.004), elbow up (the
 joint angles by inverse kinematics); its goal is |x - 0.3| <= 0.02, |y - 0.04| <= 0.012,
 joint angles free. Tasks 0..3 train, 4..9 test (H = 12 leaves two boxes in the
-source stack in task 9); horizon N_i = 50 + 2 i steps of dt = 0.05 s. The elbow
+source stack in task 9); horizon N_i = 80 + 2 i steps of dt = 0.05 s. The elbow
 must flip from up-on-the-left (q2 > 0) to up-on-the-right (q2 < 0), through the
 stretched or the folded arm; the straight joint-space swing to the goal's
 elbow-up angles (about 20-25 steps) solves tasks 0..5 and hits the grown target
 stack or the source stack in tasks 6..9 (tested): the higher tasks need a
 different path, not a rescaled one.
+
+Why the horizon is 80 + 2 i (it was 50 + 2 i): horizon room for the sound margin
+rule. A certificate checked with epsV_i = 1 / N_i is trained to make V fall by
+(1 + slack) / N_i = 1.25 / N_i per step (``certify.conditions.default_slack``), so
+an oracle trajectory of l transitions outside the goal needs 1.25 l / N_i < 1 over
+V's range (0, 1), with room to spare for unseen tasks. The CasADi oracle takes
+40-48 transitions in every task 0..9 (measured, 4 episodes per training task,
+seed 0), independently of the horizon: 80-92 % of the old horizon (no sound
+certificate can be trained on it: a V falling by 1.25 / N_i per step would need
+1.0-1.15 of its range), 50-59 % of the new one (0.63-0.74 of V's range; Car-Parking's
+oracle uses 59-70 % of its horizon, Fetch's 16 %). The scripted baselines are
+unchanged by the longer horizon (measured on tasks 0..9, 3 episodes, seed 0):
+joint-swing solves 18/30 either way (tasks 0..5; it hits the stacks in 6..9),
+random 0/30 (27 then 28 of its episodes end in a collision instead of at the horizon).
 
 Task-relative coordinates: the fingertip relative to the goal centre in the frame
 of the task's nominal start-to-goal vector, scaled by its length (start near
@@ -94,7 +108,8 @@ class ReacherParams(FamilyParams):
     """Joint-angle increment per step at |a| = 1 [rad]."""
     goal_tolerance: tuple[float, float] = (0.02, 0.012)
     start_noise: tuple[float, float] = (0.01, 0.004)
-    horizon_base: int = 50
+    horizon_base: int = 80
+    """N_i = horizon_base + horizon_per_task * i (80 + 2 i: the horizon room of the module docstring)."""
     horizon_per_task: int = 2
     n_train: int = 4
     n_tasks: int = 10
