@@ -143,7 +143,7 @@ def check_report(result, cert, ts, agent: str | None = None, certificate_path: s
 
 def write_check_files(result, report: dict, cert, out_dir: str | os.PathLike, fmt: str = "parquet",
                       plots: bool = True) -> list[Path]:
-    """Write one check's files under ``out_dir``: report.json, trajectories.parquet, counterexamples.FMT and
+    """Write one check's files under ``out_dir``: report.json, counterexamples.FMT, trajectories.parquet and
     (``plots``) the plots.
 
     The counterexamples' agent, certificate hash and env id are the report's.
@@ -153,11 +153,11 @@ def write_check_files(result, report: dict, cert, out_dir: str | os.PathLike, fm
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    files = [write_json(out_dir / "report.json", report),
-             write_trajectory_table(result, out_dir / "trajectories.parquet")]
+    files = [write_json(out_dir / "report.json", report)]
     cx = counterexamples(result, agent=report["agent"], certificate_sha256=report["certificate"]["sha256"],
                          env_id=report["env"])
     files.append(WRITERS[fmt](cx, out_dir / f"counterexamples.{fmt}"))
+    files.append(write_trajectory_table(result, out_dir / "trajectories.parquet"))
     if plots:
         files += plot_certificate_values(result, out_dir / "certificate_values")
         loss = (cert.training.get("log") or {}).get("loss") or []

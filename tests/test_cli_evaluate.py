@@ -25,9 +25,11 @@ def test_check_agent_writes_report_counterexamples_and_trajectories(tmp_path, ce
 
 
 def test_fail_over_gates_on_the_test_violation_pct(tmp_path, cert_path):
-    base = ["check", "--agent", "scripted:random", "--certificate", str(cert_path), "--tasks", "0-6", "--quiet"]
-    assert main(base + ["-o", str(tmp_path / "a"), "--fail-over", "100"]) == 0
-    assert main(base + ["-o", str(tmp_path / "b"), "--fail-over", "0"]) == 1
+    base = ["check", "--certificate", str(cert_path), "--tasks", "0-6", "--quiet"]
+    assert main(base + ["--agent", "scripted:path-follower", "-o", str(tmp_path / "a"), "--fail-over", "100"]) == 0
+    assert main(base + ["--agent", "scripted:random", "-o", str(tmp_path / "b"), "--fail-over", "0"]) == 1
+    # random fails every task: the gate fails even where the percentage would pass
+    assert main(base + ["--agent", "scripted:random", "-o", str(tmp_path / "c"), "--fail-over", "100"]) == 1
 
 
 def test_compare_draws_figure_2_with_rl_certificates(tmp_path, cert_path):

@@ -11,7 +11,6 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import certify  # noqa: E402
 from certify.arrays import namespace  # noqa: E402
-from certify.simulator_rollout import env_rollout  # noqa: E402
 from certify.envs.reacher import (  # noqa: E402
     JointSwingPolicy,
     ReacherParams,
@@ -21,6 +20,7 @@ from certify.envs.reacher import (  # noqa: E402
     state_from_joints,
 )
 from certify.rollout import rollout  # noqa: E402
+from certify.simulator_rollout import env_rollout  # noqa: E402
 
 
 @pytest.fixture(scope="module")

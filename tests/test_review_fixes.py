@@ -126,16 +126,18 @@ def test_regions_picture_is_written_atomically(tmp_path, monkeypatch):
 
 
 def test_check_agent_honours_absorbing(tmp_path, cert_path):
-    """--absorbing with --agent was silently ignored (only --trajectories passed it on)."""
+    """--absorbing with --agent was silently ignored (only --trajectories passed it on); reach-avoid (absorbing
+    failures included) is now the default, --absorbing its alias and --plain the way out."""
     base = ["check", "--agent", "scripted:random", "--env", "parking", "--certificate", str(cert_path),
             "--tasks", "0-5", "--episodes", "2", "--quiet"]
-    assert main(base + ["-o", str(tmp_path / "plain")]) == 0
+    assert main(base + ["--plain", "-o", str(tmp_path / "plain")]) == 0
     assert main(base + ["--absorbing", "-o", str(tmp_path / "abs")]) == 0
     plain = json.loads((tmp_path / "plain" / "report.json").read_text())
     absorbed = json.loads((tmp_path / "abs" / "report.json").read_text())
     assert plain["absorbing_failures"] is False and absorbed["absorbing_failures"] is True
     assert absorbed["summary"]["absorbed"] > 0  # random driving crashes
-    assert absorbed["summary"]["violations"] == plain["summary"]["violations"] + absorbed["summary"]["absorbed"]
+    # one absorbing violation per crash, and the steps into the crashes turn into violations too
+    assert absorbed["summary"]["violations"] >= plain["summary"]["violations"] + absorbed["summary"]["absorbed"]
 
 
 def test_rollout_policy_on_fetch_goes_through_the_simulator(tmp_path):
