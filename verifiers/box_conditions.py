@@ -28,6 +28,14 @@ Conditions (each a function g that must be >= 0, or > 0, on the box):
 - condition 3, ``boundary``: over pairs (s, t) of a box of task i's last states
   and a box of task i+1's first states, g(s, t) = C(s, i) - C(t, i + 1) > 0.
 
+Reach-avoid (the empirical checker's default) is not modeled here yet: these
+proofs are about C as the network computes it, i.e. plain Definition 3.2. Under
+the reach-avoid lift (C = x_i on unsafe states) a proof of condition 2 on a box S
+carries over only where the successor box of S is certainly safe (else C(f(s))
+may be x_i, and the step a violation); boxes that can reach the unsafe set need
+an interval version of each environment's constraint predicate, which the models
+do not have yet.
+
 Condition 2's lower bound over a box S is the better of two sound bounds:
 
 - decoupled: min_S C(., i) - max_{S'} C(., i) - eps_i, with S' the interval
