@@ -59,8 +59,8 @@ def rollout_command(
         mode = "stochastic" if stochastic else "deterministic"
         title = f"{env}: {loaded.name} ({loaded.describe().get('kind')}, {mode}), seed {seed}"
     else:
-        from certify.policies import scripted_policy
         from certify.simulator_rollout import rollout_any
+        from certify.policies import scripted_policy
 
         name = policy or "path-follower"
         pol = scripted_policy(name, model, seed)
