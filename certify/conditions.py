@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from certify.errors import InvalidValueError
 from certify.trajectories import TrajectorySet
 
 
@@ -71,7 +72,7 @@ class MarginRule:
 
     def __post_init__(self) -> None:
         if not 0.0 < self.fraction < 1.0:
-            raise ValueError(f"margin fraction must lie in (0, 1), got {self.fraction}")
+            raise InvalidValueError(f"margin fraction must lie in (0, 1), got {self.fraction}")
 
     @staticmethod
     def level(i) -> np.ndarray | float:
@@ -87,7 +88,7 @@ class MarginRule:
         """epsV_i = fraction / N_i."""
         horizon = np.asarray(horizon, dtype=np.float64)
         if np.any(horizon <= 0):
-            raise ValueError("task horizons must be positive to derive a margin")
+            raise InvalidValueError("task horizons must be positive to derive a margin")
         return self.fraction / horizon
 
     def eps(self, i, horizon) -> np.ndarray | float:

@@ -24,7 +24,9 @@ Checking (files written by ``certify.reports``):
 
 Progress goes through optional callbacks: ``notify(message)`` for one-line messages,
 and ``progress(label, total)``, a context manager yielding a callable that takes the
-number of items done so far (or None). Refusals raise ``certify.errors.CertifyError``.
+number of items done so far (or None). Refusals raise ``certify.errors.CertifyError``; the
+places a run writes to (its output folder, the cache folder) are checked before any work
+(``certify.files.ensure_writable``).
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ from pathlib import Path
 from typing import Any
 
 from certify.envs.base import EnvModel
-from certify.errors import CertifyError
+from certify.errors import CertifyError, TrajectoryFileError
+from certify.files import ensure_writable
 from certify.reports import (
     AgentRun,
     CheckRun,
@@ -56,9 +59,11 @@ from certify.tasks import TaskFamily
 from certify.trajectories import TrajectorySet
 
 __all__ = [
-    "AgentRun", "CertificateBundle", "CheckRun", "DemoRun", "MismatchError", "OracleCertificateConfig",
+    "MAX_TASK_INDEX", "AgentRun", "CertificateBundle", "CheckRun", "DemoRun", "MismatchError",
+    "OracleCertificateConfig",
     "TaskRangeError", "agent_certificate", "cache_root", "certificate_constraints", "check_agent",
-    "check_trajectories", "demo_agents", "evaluate_agents", "load_agents", "load_certificate_file", "model_of",
+    "check_feed", "check_trajectories", "demo_agents", "ensure_same_env", "evaluate_agents", "load_agents",
+    "load_certificate_file", "model_of",
     "oracle_certificate", "plan_oracle", "resolve_certificates", "run_demo", "score", "shipped_agents",
     "solved_all_training", "task_indices", "training_set", "trajectory_env",
 ]
@@ -67,6 +72,11 @@ Notify = Callable[[str], None]
 """Receives one-line progress messages."""
 ProgressBar = Callable[[str, int], AbstractContextManager[Callable[[int], None] | None]]
 """``progress(label, total)``: a context manager yielding ``update(done)`` (or None for no display)."""
+
+MAX_TASK_INDEX = 999
+"""The greatest task index certify works on: task i's horizon grows with i (Car-Parking's task 999 has
+10,070 steps) and building task i applies the family's updates i times, so a range such as 0-100000
+would run for hours; every family's default split is far below it."""
 
 # the shipped demo agents (SB3 zips with a certify.json member naming their env)
 EXAMPLE_AGENTS = Path(__file__).resolve().parents[1] / "examples" / "agents"
@@ -96,22 +106,32 @@ def task_indices(model: EnvModel | None, tasks: str | Sequence[int] | None,
     """The task indices to work on: ``tasks`` ("5-19", "0,2,4", or indices), else ``default``, else all tasks.
 
     "All tasks" is ``range(model.family().n_tasks)`` (training and test tasks); ``model``
-    may be None when ``tasks`` or ``default`` is given. A bad range raises ``TaskRangeError``.
+    may be None when ``tasks`` or ``default`` is given. A bad range, or one beyond
+    ``MAX_TASK_INDEX``, raises ``TaskRangeError``.
     """
     from certify.tasks import parse_task_range
 
     if isinstance(tasks, str):
         try:
-            return parse_task_range(tasks)
+            return _capped(parse_task_range(tasks), tasks)
         except ValueError as e:
             raise TaskRangeError(str(e)) from None
     if tasks is not None:
-        return [int(i) for i in tasks]
+        return _capped([int(i) for i in tasks], tasks)
     if default is not None:
         return list(default)
     if model is None:
         raise TaskRangeError("no tasks given and no model to take all tasks of")
     return list(range(model.family().n_tasks))
+
+
+def _capped(indices: list[int], text: object) -> list[int]:
+    if indices and max(indices) > MAX_TASK_INDEX:
+        raise TaskRangeError(f"task range {text!r} goes beyond task {MAX_TASK_INDEX}, the greatest certify works on "
+                             "(horizons grow with the task index)")
+    if indices and min(indices) < 0:
+        raise TaskRangeError(f"task indices are non-negative, got {min(indices)}")
+    return indices
 
 
 def counting(update: Callable[[int], None] | None) -> Callable[..., None] | None:
@@ -260,6 +280,8 @@ def resolve_certificates(model: EnvModel, paths: Sequence[str | os.PathLike] = (
                                     f"not {model.name!r}")
             bundles.append(CertificateBundle(cert, Path(p), None, False, Path(p).stem))
         return bundles
+    # planning and training take minutes: a cache folder that cannot be written is refused first
+    ensure_writable(cache_root(), "the cache folder (CERTIFY_CACHE)", folder=True)
     bundle = oracle_certificate(model, notify=notify)
     _say(notify, f"default certificate: {bundle.path} ({'cached' if bundle.cached else 'trained now'})")
     return [bundle]
@@ -293,9 +315,12 @@ def trajectory_env(ts: TrajectorySet, env: str | None = None) -> tuple[str, dict
 
 def model_of(ts: TrajectorySet, env: str | None = None) -> EnvModel:
     """The environment model a trajectory set was made on (``trajectory_env``), refused if its states do not fit."""
-    from certify.envs import make_model
+    from certify.envs import env_spec, make_model
 
     name, params = trajectory_env(ts, env)
+    recorded = ts.meta.get("env")
+    if env is not None and recorded and env_spec(env).name != env_spec(recorded).name:
+        raise MismatchError(f"--env {env}: the trajectories are of environment {recorded!r}")
     model = make_model(name, **params)
     if ts.state_dim != model.state_dim:
         raise MismatchError(f"the trajectories have states of dimension {ts.state_dim}, environment {name!r} has "
@@ -341,6 +366,25 @@ def _differing_params(ts_params, cert_params) -> list[str]:
     return out
 
 
+def ensure_same_env(ts: TrajectorySet, certificate, what: str = "the trajectories") -> None:
+    """Refuse (``MismatchError``) a trajectory set of another environment or task family than the certificate's."""
+    if certificate.env and ts.meta.get("env") and ts.meta["env"] != certificate.env:
+        raise MismatchError(f"{what} are of environment {ts.meta['env']!r}, the certificate of "
+                            f"{certificate.env!r}")
+    differ = _differing_params(ts.meta.get("params"), getattr(certificate, "family_params", None))
+    if differ:
+        raise MismatchError(f"{what}' task family differs from the certificate's ({'; '.join(differ)}): "
+                            "the certificate's tasks (goals, starts, horizons, eps) are not those the trajectories "
+                            "were made on")
+
+
+def check_feed(certificate, feed: str | None) -> None:
+    """Refuse an LSTM feeding (``--feed``) for a certificate that is not an LSTM (it would be ignored)."""
+    if feed is not None and getattr(certificate, "model", None) != "lstm":
+        raise CertifyError(f"--feed {feed}: the feeding applies to LSTM certificates; this is a "
+                           f"{getattr(certificate, 'kind', type(certificate).__name__)} certificate")
+
+
 def check_trajectories(ts: TrajectorySet, certificate, out_dir: str | os.PathLike, threshold: float = 10.0,
                        agent: str | None = None, certificate_path: str | os.PathLike | None = None,
                        fmt: str = "parquet", feed: str | None = None, inputs: dict | None = None,
@@ -364,21 +408,18 @@ def check_trajectories(ts: TrajectorySet, certificate, out_dir: str | os.PathLik
             absorbing-failure check of ``verifiers.empirical`` (an episode ended by a collision is
             one condition-2 violation more); the report says whether it was on.
         extra: further top-level keys of the report.
-    Raises ``MismatchError`` when the trajectories are of another environment or family.
+    Raises ``MismatchError`` when the trajectories are of another environment or family,
+    ``TrajectoryFileError`` for an empty set, ``CertifyError`` for a ``feed`` of a non-LSTM certificate.
     """
     from verifiers.counterexamples import WRITERS
     from verifiers.empirical import check
 
     if fmt not in WRITERS:
         raise CertifyError(f"unknown counterexample format {fmt!r}; choose one of: {', '.join(sorted(WRITERS))}")
-    if certificate.env and ts.meta.get("env") and ts.meta["env"] != certificate.env:
-        raise MismatchError(f"the trajectories are of environment {ts.meta['env']!r}, the certificate of "
-                            f"{certificate.env!r}")
-    differ = _differing_params(ts.meta.get("params"), getattr(certificate, "family_params", None))
-    if differ:
-        raise MismatchError(f"the trajectories' task family differs from the certificate's ({'; '.join(differ)}): "
-                            "the certificate's tasks (goals, starts, horizons, eps) are not those the trajectories "
-                            "were made on")
+    if len(ts) == 0:  # a check of nothing would pass with "100 % of trajectories without violation"
+        raise TrajectoryFileError("the trajectory set holds no trajectory: there is nothing to check")
+    ensure_same_env(ts, certificate)
+    check_feed(certificate, feed)
     result = check(certificate, ts, certificate.family, threshold=threshold, feed=feed, unsafe=unsafe)
     report = check_report(result, certificate, ts, agent=agent, certificate_path=certificate_path, seeds=seeds,
                           inputs=inputs, absorbing=unsafe is not None, extra=extra)
@@ -416,13 +457,13 @@ def load_agents(specs: Sequence[str], model: EnvModel, trust: bool = False, stoc
     return [load_agent(s, model, trust=trust, deterministic=not stochastic, algo=algo) for s in specs]
 
 
-def _agent_inputs(description: dict, cert_path: Path) -> dict:
-    """The input files of an agent's check: the certificate, and the agent's zip where it is one."""
-    inputs = {"certificate": cert_path}
-    spec = description.get("spec", "")
-    if spec.endswith(".zip") and Path(spec).is_file():
-        inputs["agent"] = Path(spec)
-    return inputs
+def _agent_inputs(agent, cert_path: Path) -> dict[str, Path]:
+    """The input files of an agent's check: the certificate and the agent's own (``agent.input_files()``).
+
+    An SB3 agent's are its zip (``agent``) and the ``vecnormalize`` statistics it was loaded with.
+    """
+    files = agent.input_files() if hasattr(agent, "input_files") else {}
+    return {"certificate": cert_path, **{role: Path(p) for role, p in files.items() if Path(p).is_file()}}
 
 
 def evaluate_agents(agents: Sequence, model: EnvModel, certificates: Sequence[CertificateBundle],
@@ -447,7 +488,7 @@ def evaluate_agents(agents: Sequence, model: EnvModel, certificates: Sequence[Ce
     Returns one ``AgentRun`` per agent, in order; their scores are Figure 2's bars (``write_comparison``).
     """
     family = model.family()
-    out_dir = Path(out_dir)
+    out_dir = ensure_writable(out_dir, "the output folder", folder=True)  # before any rollout
     taken: set[str] = set()
     runs = []
     for agent in agents:
@@ -470,7 +511,7 @@ def evaluate_agents(agents: Sequence, model: EnvModel, certificates: Sequence[Ce
             where = base if single else out_dir / check_folder(name, b.label)
             check = check_trajectories(ts, b.certificate, where, threshold=threshold, agent=agent.name,
                                        certificate_path=b.path, fmt=fmt, seeds={"rollout": seed}, unsafe=unsafe,
-                                       feed=feed, inputs=_agent_inputs(run.description, b.path),
+                                       feed=feed, inputs=_agent_inputs(agent, b.path),
                                        extra={"agent_description": run.description, "certificate_label": b.label})
             run.checks[b.label] = check
             run.scores.append(score(name, b.label, check, trained_ok))  # unique: the figure keys bars by it
@@ -557,8 +598,7 @@ def run_demo(model: EnvModel, out_dir: str | os.PathLike, planner: str = "casadi
     t0 = time.perf_counter()
     family = model.family()
     indices = task_indices(model, tasks)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = ensure_writable(out_dir, "the output folder", folder=True)
 
     _say(notify, f"1/3 planning oracle trajectories ({planner}) on training tasks {family.train_indices}")
     oracle = plan_oracle(model, planner, oracle_episodes, seed, progress=progress)

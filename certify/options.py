@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import fields
 from typing import Any, TypeVar
 
+from certify.errors import UnknownSettingError
+
 T = TypeVar("T")
 
 
@@ -17,5 +19,5 @@ def from_kwargs(cls: type[T], kwargs: dict[str, Any], what: str) -> T:
     names = {f.name for f in fields(cls)}
     unknown = sorted(set(kwargs) - names)
     if unknown:
-        raise TypeError(f"unknown {what}(s) {unknown}; known: {sorted(names)}")
+        raise UnknownSettingError(f"unknown {what}(s) {unknown}; known: {sorted(names)}")
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()})

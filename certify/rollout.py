@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from certify.envs.base import EnvModel
+from certify.errors import CertifyError
 from certify.tasks import ReachTask, TaskFamily, start_states
 from certify.trajectories import TrajectorySet
 
@@ -27,8 +28,8 @@ its start state): for agents that observe elapsed time.
 """
 
 
-class PolicyOutputError(ValueError):
-    """The policy returned actions of the wrong shape or non-finite values."""
+class PolicyOutputError(CertifyError, ValueError):
+    """The policy (the user's agent) returned actions of the wrong shape or non-finite values."""
 
 
 def rollout(

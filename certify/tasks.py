@@ -20,6 +20,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from certify.errors import InvalidValueError
+
 
 def wrap_angle(a):
     """Wrap angles to [-pi, pi)."""
@@ -145,7 +147,7 @@ class TaskFamily:
     def task(self, i: int) -> ReachTask:
         """Task i, obtained by applying the update functions i times to the base task."""
         if i < 0 or int(i) != i:
-            raise ValueError(f"task index must be a non-negative integer, got {i!r}")
+            raise InvalidValueError(f"task index must be a non-negative integer, got {i!r}")
         goal, init = self.goal, self.init
         for _ in range(int(i)):
             goal, init = self.update_goal(goal), self.update_init(init)
@@ -195,10 +197,10 @@ def parse_task_range(text: str) -> list[int]:
             a = int(lo)
             b = int(hi) if sep else a
         except ValueError:
-            raise ValueError(f"bad task range {text!r}: expected forms like 5-19, 0,2,4 or 3") from None
+            raise InvalidValueError(f"bad task range {text!r}: expected forms like 5-19, 0,2,4 or 3") from None
         if a < 0 or b < a:
-            raise ValueError(f"bad task range {text!r}: {part!r} is empty or negative")
+            raise InvalidValueError(f"bad task range {text!r}: {part!r} is empty or negative")
         out.update(range(a, b + 1))
     if not out:
-        raise ValueError(f"bad task range {text!r}: no task index")
+        raise InvalidValueError(f"bad task range {text!r}: no task index")
     return sorted(out)

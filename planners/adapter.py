@@ -29,6 +29,7 @@ import numpy as np
 
 from certify.envs.base import EnvModel
 from certify.envs.spec import load, spec_of
+from certify.errors import UnsupportedError
 from certify.tasks import BoxRegion, ReachTask
 
 
@@ -91,7 +92,7 @@ def goal_box(task: ReachTask) -> GoalBox:
     """The task's goal region as a ``GoalBox``; the planners here need box goals."""
     goal = task.goal
     if not isinstance(goal, BoxRegion):
-        raise TypeError(f"the planners need a BoxRegion goal; task {task.index} has {type(goal).__name__}")
+        raise UnsupportedError(f"the planners need a BoxRegion goal; task {task.index} has {type(goal).__name__}")
     return GoalBox(np.asarray(goal.center, float).copy(), np.asarray(goal.half_width, float).copy(),
                    tuple(goal.angular))
 

@@ -23,6 +23,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from certify.envs.base import EnvModel
+from certify.errors import InvalidValueError, UnknownSettingError
 from certify.rollout import replay
 from certify.tasks import ReachTask
 from certify.trajectories import Trajectory
@@ -107,7 +108,7 @@ def make_settings(cls: type, settings: dict) -> Any:
     known = sorted(f.name for f in fields(cls))
     unknown = sorted(set(settings) - set(known))
     if unknown:
-        raise TypeError(f"unknown planner setting(s) {', '.join(unknown)}; known: {', '.join(known)}")
+        raise UnknownSettingError(f"unknown planner setting(s) {', '.join(unknown)}; known: {', '.join(known)}")
     return cls(**settings)
 
 
@@ -143,7 +144,7 @@ class Planner(ABC):
         t0 = time.perf_counter()
         start = np.asarray(start, dtype=np.float64).reshape(self.model.state_dim)
         if not np.isfinite(start).all():
-            raise ValueError(f"start state must be finite, got {start.tolist()}")
+            raise InvalidValueError(f"start state must be finite, got {start.tolist()}")
         if bool(self.model.violates(start)):
             return PlanResult(False, None, "the start state violates the task's constraints",
                               time.perf_counter() - t0, {"seed": int(seed)})

@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from certify.envs.base import EnvModel
+from certify.errors import UnknownSettingError
 from certify.tasks import ReachTask
 from planners.adapter import PlanningAdapter, adapter_for
 from planners.base import Candidate, Planner, SearchOutcome, verify_plan
@@ -36,7 +37,7 @@ class ChainedPlanner(Planner):
         unknown = sorted(set(settings) - ompl_keys - casadi_keys)
         if unknown:
             known = ", ".join(sorted(ompl_keys | casadi_keys))
-            raise TypeError(f"unknown planner setting(s) {', '.join(unknown)}; known: {known}")
+            raise UnknownSettingError(f"unknown planner setting(s) {', '.join(unknown)}; known: {known}")
         self.first = OmplPlanner(model, adapter, **{k: v for k, v in settings.items() if k in ompl_keys})
         self.refine = CasadiPlanner(model, adapter, **{k: v for k, v in settings.items() if k in casadi_keys})
         super().__init__(model, {"ompl": self.first.settings_dict(), "casadi": self.refine.settings_dict()})

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from certify.envs.base import EnvModel
+from certify.errors import InvalidValueError, UnsupportedError
 from certify.tasks import ReachTask
 from planners.adapter import PlanningAdapter, adapter_for, goal_box
 from planners.base import Candidate, Planner, SearchOutcome, make_settings
@@ -57,11 +58,11 @@ class JointSpaceSettings:
 
     def __post_init__(self) -> None:
         if self.time_limit <= 0 or self.simplify_time < 0:
-            raise ValueError("time_limit must be positive and simplify_time non-negative")
+            raise InvalidValueError("time_limit must be positive and simplify_time non-negative")
         if self.clearance < 0 or not 0 < self.resolution < 1:
-            raise ValueError("clearance must be >= 0 and resolution in (0, 1)")
+            raise InvalidValueError("clearance must be >= 0 and resolution in (0, 1)")
         if self.goal_samples < 1 or not 0 < self.goal_shrink <= 1:
-            raise ValueError("goal_samples must be >= 1 and goal_shrink in (0, 1]")
+            raise InvalidValueError("goal_samples must be >= 1 and goal_shrink in (0, 1]")
 
 
 def time_parameterize(waypoints: np.ndarray, max_step: float) -> np.ndarray:
@@ -82,8 +83,8 @@ class JointSpacePlanner(Planner):
     def __init__(self, model: EnvModel, adapter: PlanningAdapter | None = None, **settings):
         super().__init__(model, make_settings(JointSpaceSettings, settings))
         if not model.joint_space:
-            raise TypeError(f"the joint-space planner plans an arm in joint space (EnvModel.joint_space, e.g. the "
-                            f"Reacher), not {model.name!r}")
+            raise UnsupportedError(f"the joint-space planner plans an arm in joint space (EnvModel.joint_space, e.g. "
+                                   f"the Reacher), not {model.name!r}")
         self.adapter = adapter or adapter_for(model)
 
     def _valid_q(self, q: np.ndarray, n: float) -> np.ndarray:

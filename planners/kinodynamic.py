@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from certify.envs.base import EnvModel
+from certify.errors import InvalidValueError
 from certify.tasks import ReachTask
 from planners.adapter import PlanningAdapter, adapter_for, goal_box
 from planners.base import Candidate, Planner, SearchOutcome, make_settings
@@ -56,13 +57,13 @@ class KinodynamicSettings:
 
     def __post_init__(self) -> None:
         if self.time_limit <= 0:
-            raise ValueError(f"time_limit must be positive, got {self.time_limit}")
+            raise InvalidValueError(f"time_limit must be positive, got {self.time_limit}")
         if not 0.0 <= self.goal_bias <= 1.0:
-            raise ValueError(f"goal_bias must lie in [0, 1], got {self.goal_bias}")
+            raise InvalidValueError(f"goal_bias must lie in [0, 1], got {self.goal_bias}")
         if not 1 <= self.min_steps <= self.max_steps:
-            raise ValueError(f"need 1 <= min_steps <= max_steps, got {self.min_steps}, {self.max_steps}")
+            raise InvalidValueError(f"need 1 <= min_steps <= max_steps, got {self.min_steps}, {self.max_steps}")
         if self.time_weight <= 0:
-            raise ValueError(f"time_weight must be positive, got {self.time_weight}")
+            raise InvalidValueError(f"time_weight must be positive, got {self.time_weight}")
 
 
 def ompl_seed(seed: int) -> int:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from certify.envs.base import EnvModel
-from certify.errors import UnknownNameError
+from certify.errors import InvalidValueError, UnknownNameError
 from certify.tasks import TaskFamily, start_states
 from certify.trajectories import TrajectorySet
 from planners.base import Planner, PlanResult
@@ -84,7 +84,7 @@ def plan_tasks(planner: Planner, model: EnvModel, task_indices: Sequence[int], e
     family = family or model.family()
     task_indices = [int(i) for i in task_indices]
     if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+        raise InvalidValueError(f"episodes must be >= 1, got {episodes}")
     starts = start_states(family, task_indices, episodes, seed)
     results: list[EpisodeResult] = []
     for k, start in enumerate(starts):

@@ -33,6 +33,7 @@ import numpy as np
 
 from certify.arrays import namespace
 from certify.envs.base import EnvModel
+from certify.errors import InvalidValueError
 from certify.tasks import ReachTask
 from planners.adapter import PlanningAdapter, adapter_for, goal_box
 from planners.base import Candidate, Planner, SearchOutcome, make_settings, verify_plan
@@ -74,13 +75,13 @@ class TrajOptSettings:
 
     def __post_init__(self) -> None:
         if self.warm_start not in _WARM_STARTS:
-            raise ValueError(f"warm_start must be one of {_WARM_STARTS}, got {self.warm_start!r}")
+            raise InvalidValueError(f"warm_start must be one of {_WARM_STARTS}, got {self.warm_start!r}")
         if self.steps is not None and int(self.steps) < 1:
-            raise ValueError(f"steps must be >= 1, got {self.steps}")
+            raise InvalidValueError(f"steps must be >= 1, got {self.steps}")
         if not 0.0 < self.goal_shrink <= 1.0:
-            raise ValueError(f"goal_shrink must lie in (0, 1], got {self.goal_shrink}")
+            raise InvalidValueError(f"goal_shrink must lie in (0, 1], got {self.goal_shrink}")
         if self.attempts < 1 or self.step_growth < 1.0 or self.step_quantum < 1:
-            raise ValueError("attempts and step_quantum must be >= 1 and step_growth >= 1")
+            raise InvalidValueError("attempts and step_quantum must be >= 1 and step_growth >= 1")
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ from certify.trajectories import TrajectorySet
 def test_check_agent_writes_report_counterexamples_and_trajectories(tmp_path, cert_path):
     out = tmp_path / "res"
     code = main(["check", "--agent", "scripted:random", "--env", "parking", "--certificate", str(cert_path),
-                 "--tasks", "0-6", "-o", str(out), "--quiet"])
+                 "--tasks", "0-6", "--episodes", "1", "-o", str(out), "--quiet"])
     assert code == 0
     report = json.loads((out / "report.json").read_text())
     assert [t["index"] for t in report["tasks"]] == list(range(7))
@@ -104,4 +104,5 @@ def test_fail_over_without_test_tasks_is_refused(tmp_path, cert_path, capsys):
     code = main(["check", "--agent", "scripted:random", "--certificate", str(cert_path), "--tasks", "0-2",
                  "--fail-over", "5", "-o", str(tmp_path / "out"), "-q"])
     assert code == 2
-    assert "no test-task transition was checked" in capsys.readouterr().err
+    assert "--fail-over gates on the test tasks" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()  # refused before the rollout

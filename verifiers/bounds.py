@@ -33,6 +33,7 @@ import torch
 from torch import nn
 
 from certify.certificates.networks import ElementwiseAffine, QuadraticFeatures  # the fixed layers live with the models
+from certify.errors import UnsupportedError
 
 EPS64 = float(torch.finfo(torch.float64).eps)
 ROUNDING = 64 * EPS64
@@ -180,7 +181,7 @@ def compile_network(network: nn.Module | Iterable[nn.Module]) -> list[Op]:
         converter = LAYER_CONVERTERS.get(type(layer))
         if converter is None:
             supported = ", ".join(sorted(t.__name__ for t in LAYER_CONVERTERS))
-            raise TypeError(f"bound propagation does not support the layer {type(layer).__name__}; "
+            raise UnsupportedError(f"bound propagation does not support the layer {type(layer).__name__}; "
                             f"supported: {supported}")
         ops.extend(converter(layer))
     return _merge_affine(ops)

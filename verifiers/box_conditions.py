@@ -51,6 +51,7 @@ import torch
 from torch import nn
 
 from certify.conditions import boundary_margin, decrease_margin
+from certify.errors import InvalidValueError
 from verifiers.affine_forms import AffineForm, affine_namespace, constant_forms, from_box
 from verifiers.bounds import (
     BOUND_METHODS,
@@ -426,7 +427,7 @@ def from_certificate(cert: LayerSource) -> LayeredCertificate:
     whose value depends on the history) raises ValueError.
     """
     if cert.state_dim is None:
-        raise ValueError("region verification of this certificate needs its state dimension")
+        raise InvalidValueError("region verification of this certificate needs its state dimension")
     d = int(cert.state_dim)
     cert.head_layers(0)  # refuse certificates without layers now, not at the first box
 

@@ -59,6 +59,7 @@ from certify.conditions import (
     level_gap,
     pair_by_episode,
 )
+from certify.errors import InvalidValueError
 from verifiers.box_conditions import LayeredCertificate, from_certificate
 
 
@@ -104,7 +105,7 @@ def synthesize_for_family(ts: Any, family: Any, basis: str = "quadratic", margin
                           family_params: dict | None = None) -> SynthesisResult:
     """``synthesize`` over a trajectory set of a task family: its goal sets, relative coordinates and margins."""
     if family.relative is None:
-        raise ValueError("convex synthesis works in task-relative coordinates; this family has none")
+        raise InvalidValueError("convex synthesis works in task-relative coordinates; this family has none")
     segs = segments_from(ts, lambda s, i: family.task(i).goal.contains(s), episodes=episode_numbers(ts))
     eps = margin_eps(family, margins)
     res = synthesize(segs, family.to_relative, eps, basis=basis, structure=structure)
@@ -182,9 +183,9 @@ def synthesize(segments: Sequence[Segment], relative: Callable[[np.ndarray, int]
     import cvxpy as cp
 
     if basis not in FEATURE_BASES:
-        raise ValueError(f"unknown feature basis {basis!r}; choose one of {sorted(FEATURE_BASES)}")
+        raise InvalidValueError(f"unknown feature basis {basis!r}; choose one of {sorted(FEATURE_BASES)}")
     if structure not in STRUCTURES:
-        raise ValueError(f"unknown structure {structure!r}; choose one of {STRUCTURES}")
+        raise InvalidValueError(f"unknown structure {structure!r}; choose one of {STRUCTURES}")
     feats = FEATURE_BASES[basis]
     tasks = sorted({s.task_index for s in segments})
     col = {i: k for k, i in enumerate(tasks)}

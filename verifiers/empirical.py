@@ -62,6 +62,7 @@ from certify.conditions import (
     episode_numbers,
     violated,
 )
+from certify.errors import InvalidValueError
 from certify.tasks import TaskFamily
 from certify.trajectories import TrajectorySet
 
@@ -272,7 +273,7 @@ def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFa
     """
     family = family or cert.family
     if not 0.0 <= threshold <= 100.0:
-        raise ValueError(f"threshold must be a percentage in [0, 100], got {threshold}")
+        raise InvalidValueError(f"threshold must be a percentage in [0, 100], got {threshold}")
     cert.check_input(ts)
     values = cert.values(ts, feed)
     bounds = cert.bounds(ts.task_index)

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from certify.errors import InvalidValueError, UnsupportedError
 from verifiers.bounds import ElementwiseAffine
 
 
@@ -80,7 +81,7 @@ def _sb3_module(policy: Any) -> Any:
     """The SB3 policy object behind an ``SB3Policy`` (safe path: policy.predict; trusted: the algorithm's)."""
     owner = getattr(policy.predict, "__self__", None)
     if owner is None:
-        raise TypeError("this SB3 policy keeps no torch policy to rebuild (its predict is not a bound method)")
+        raise UnsupportedError("this SB3 policy keeps no torch policy to rebuild (its predict is not a bound method)")
     return getattr(owner, "policy", owner) if not isinstance(owner, nn.Module) else owner
 
 
@@ -89,10 +90,10 @@ def _actor_layers(sb3: Any) -> list[nn.Module]:
 
     extractor = type(getattr(sb3, "features_extractor", None)).__name__
     if extractor not in ("FlattenExtractor", "NoneType"):
-        raise TypeError(f"the features extractor {extractor} is not supported by region verification")
+        raise UnsupportedError(f"the features extractor {extractor} is not supported by region verification")
     if isinstance(sb3, ActorCriticPolicy):
         if type(sb3.action_dist).__name__ != "DiagGaussianDistribution" or sb3.squash_output:
-            raise TypeError(f"only Gaussian, unsquashed actor-critic policies are supported, got "
+            raise UnsupportedError(f"only Gaussian, unsquashed actor-critic policies are supported, got "
                             f"{type(sb3.action_dist).__name__}")
         return [*sb3.mlp_extractor.policy_net, sb3.action_net]
     actor = getattr(sb3, "actor", None)
@@ -100,14 +101,14 @@ def _actor_layers(sb3: Any) -> list[nn.Module]:
         return [*actor.latent_pi, actor.mu, nn.Tanh()]
     if actor is not None and hasattr(actor, "mu"):  # TD3 / DDPG
         return [*actor.mu]
-    raise TypeError(f"cannot rebuild {type(sb3).__name__} as a feed-forward actor")
+    raise UnsupportedError(f"cannot rebuild {type(sb3).__name__} as a feed-forward actor")
 
 
 def sb3_state_policy(policy: Any, model: Any) -> nn.Sequential:
     """State -> deterministic action of an SB3 policy (or a ``PolicyAgent`` holding one), as boundable layers."""
     policy = getattr(policy, "policy", policy) if not hasattr(policy, "predict") else policy
     if getattr(policy, "observes_time", False):
-        raise ValueError("this agent observes the elapsed time: its action is not a function of the state, "
+        raise InvalidValueError("this agent observes the elapsed time: its action is not a function of the state, "
                          "so region verification cannot bound it")
     sb3 = _sb3_module(policy)
     layers: list[nn.Module] = []

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from certify.errors import InvalidValueError
 from verifiers.box_conditions import ActionSource, FixedAction, LayeredCertificate, boundary, decrease, nonnegativity
 from verifiers.regions import RegionResult, SearchSettings, Status, verify_box
 
@@ -77,9 +78,9 @@ def _tube(arg: str, tasks: Sequence[int], family: Any, trajectories: Any, has_ag
     except ValueError:
         r = float("nan")
     if not r >= 0:
-        raise ValueError(f"tube radius must be a non-negative number, got {arg!r}")
+        raise InvalidValueError(f"tube radius must be a non-negative number, got {arg!r}")
     if trajectories is None:
-        raise ValueError("tube regions need a trajectory set (--trajectories)")
+        raise InvalidValueError("tube regions need a trajectory set (--trajectories)")
     out = []
     for k, tr in enumerate(trajectories):
         if tasks and int(tr.task_index) not in tasks:
@@ -93,7 +94,7 @@ def _tube(arg: str, tasks: Sequence[int], family: Any, trajectories: Any, has_ag
 
 def _start(arg: str, tasks: Sequence[int], family: Any, trajectories: Any, has_agent: bool) -> list[Region]:
     if not has_agent:
-        raise ValueError("start regions need an agent (--agent): a trajectory's fixed action does not cover "
+        raise InvalidValueError("start regions need an agent (--agent): a trajectory's fixed action does not cover "
                          "a start set")
     out = []
     for i in tasks:
@@ -110,15 +111,15 @@ def parse_box(text: str) -> tuple[np.ndarray, np.ndarray]:
         low = np.array([float(v) for v in lo_text.split(",")])
         high = np.array([float(v) for v in hi_text.split(",")])
     except ValueError:
-        raise ValueError(f"a box is LOW/HIGH with comma-separated numbers, got {text!r}") from None
+        raise InvalidValueError(f"a box is LOW/HIGH with comma-separated numbers, got {text!r}") from None
     if low.shape != high.shape or not np.all(low <= high):
-        raise ValueError(f"box {text!r}: LOW and HIGH need the same length and LOW <= HIGH")
+        raise InvalidValueError(f"box {text!r}: LOW and HIGH need the same length and LOW <= HIGH")
     return low, high
 
 
 def _box(arg: str, tasks: Sequence[int], family: Any, trajectories: Any, has_agent: bool) -> list[Region]:
     if not has_agent:
-        raise ValueError("box regions need an agent (--agent)")
+        raise InvalidValueError("box regions need an agent (--agent)")
     low, high = parse_box(arg)
     return [Region(int(i), low, high, None, f"box {arg} task {i}") for i in tasks]
 
@@ -131,7 +132,7 @@ def regions_from_spec(spec: str, tasks: Sequence[int], family: Any, trajectories
     """The regions of ``tube:R``, ``start`` or ``box:LOW/HIGH`` (see the module docstring)."""
     kind, _, arg = spec.partition(":")
     if kind not in REGION_KINDS:
-        raise ValueError(f"unknown region {spec!r}; use one of tube:R, start, box:LOW/HIGH")
+        raise InvalidValueError(f"unknown region {spec!r}; use one of tube:R, start, box:LOW/HIGH")
     return REGION_KINDS[kind](arg, list(tasks), family, trajectories, has_agent)
 
 
@@ -229,7 +230,7 @@ def boundary_regions(family: Any, tasks: Sequence[int]) -> list[Region]:
         g_lo = np.subtract(goal.center, goal.half_width)
         g_hi = np.add(goal.center, goal.half_width)
         if not (np.isfinite(g_lo).all() and np.isfinite(g_hi).all()):
-            raise ValueError(f"task {i}'s goal set is unbounded: condition 3 needs a bounded box of end states")
+            raise InvalidValueError(f"task {i}'s goal set is unbounded: condition 3 needs a bounded box of end states")
         out.append(Region(int(i), np.concatenate([g_lo, init.low]), np.concatenate([g_hi, init.high]), None,
                           f"goal of task {i} x start set of task {int(i) + 1}"))
     return out

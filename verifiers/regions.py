@@ -38,6 +38,8 @@ from enum import Enum
 import numpy as np
 import torch
 
+from certify.errors import InvalidValueError
+
 
 class Status(str, Enum):
     VERIFIED = "verified"
@@ -96,7 +98,7 @@ class SearchSettings:
 
     def __post_init__(self) -> None:
         if self.split not in SPLIT_RULES:
-            raise ValueError(f"unknown split rule {self.split!r}; choose one of {sorted(SPLIT_RULES)}")
+            raise InvalidValueError(f"unknown split rule {self.split!r}; choose one of {sorted(SPLIT_RULES)}")
 
 
 @dataclass(frozen=True)
@@ -204,7 +206,7 @@ def _as_box(low, high) -> tuple[torch.Tensor, torch.Tensor]:
     lo = torch.as_tensor(np.asarray(low, dtype=np.float64)).reshape(1, -1)
     hi = torch.as_tensor(np.asarray(high, dtype=np.float64)).reshape(1, -1)
     if lo.shape != hi.shape or not bool(torch.all(lo <= hi)):
-        raise ValueError("a region needs low <= high of equal shape")
+        raise InvalidValueError("a region needs low <= high of equal shape")
     return lo, hi
 
 

@@ -33,7 +33,7 @@ import numpy as np
 
 from certify.agents.observations import CERTIFY_MEMBER, ObservationTransform
 from certify.envs.base import EnvModel
-from certify.errors import UnknownNameError
+from certify.errors import InvalidValueError, UnknownNameError
 
 SCALE = (5.0, 2.0, 1.0, 2.0)
 
@@ -132,7 +132,7 @@ def train(model: EnvModel, variant: str, seed: int, timesteps: int, output: str 
     if algo != "ppo":
         raise UnknownNameError(f"unknown training algorithm {algo!r}; choose one of: ppo")
     if timesteps < 1:
-        raise ValueError(f"timesteps must be positive, got {timesteps}")
+        raise InvalidValueError(f"timesteps must be positive, got {timesteps}")
     spec = get_variant(variant)
     torch.set_num_threads(1)
     transform = spec.observation(model)

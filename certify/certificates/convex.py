@@ -24,6 +24,7 @@ from certify.certificates.errors import CertificateError
 from certify.certificates.features import task_runs
 from certify.certificates.networks import QuadraticFeatures
 from certify.conditions import MarginRule, eps_of_tasks, level_gap, structured_value
+from certify.errors import InvalidValueError
 from certify.files import atomic_path
 
 
@@ -117,7 +118,7 @@ class ConvexCertificate:
         """C(., i) after ``input_map(i)``: the feature basis (``QuadraticFeatures`` for the quadratic one) and the
         linear read-out with the structure's levels or offset folded in."""
         if self.state_dim is None:
-            raise ValueError("region verification of a convex certificate needs its state dimension")
+            raise InvalidValueError("region verification of a convex certificate needs its state dimension")
         n_z = int(np.asarray(self.relative(np.zeros((1, self.state_dim)), i)).shape[1])
         basis = [] if self.basis == "affine" else [QuadraticFeatures(n_z)]
         w = torch.as_tensor(self.weights, dtype=torch.float64)

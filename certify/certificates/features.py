@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from certify.errors import InvalidValueError
 from certify.tasks import TaskFamily
 
 
@@ -76,7 +77,7 @@ class FeatureMap:
         """Normalized inputs, float32 (n, input_dim)."""
         states = np.asarray(states)
         if states.ndim != 2 or states.shape[1] != self.state_dim:
-            raise ValueError(f"the certificate expects states of dimension {self.state_dim}, "
+            raise InvalidValueError(f"the certificate expects states of dimension {self.state_dim}, "
                              f"got an array of shape {states.shape}")
         raw = raw_features(states, task_of_state, family, self.use_relative, self.use_index)
         if np.may_share_memory(raw, states):

@@ -43,7 +43,7 @@ from certify.certificates.features import FeatureMap, raw_features
 from certify.certificates.io import save_certificate
 from certify.certificates.networks import FEEDS, ElementwiseAffine, sequence_layouts
 from certify.conditions import MarginRule, eps_of_tasks, level_gap, structured_range, structured_value
-from certify.errors import UnknownNameError
+from certify.errors import InvalidValueError, UnknownNameError
 from certify.tasks import TaskFamily
 from certify.trajectories import TrajectorySet
 
@@ -187,7 +187,7 @@ class Certificate:
     def eps(self, i: int) -> float:
         """eps_i of task i (from the task's horizon; any i >= 0)."""
         if i < 0:
-            raise ValueError(f"task index must be non-negative, got {i}")
+            raise InvalidValueError(f"task index must be non-negative, got {i}")
         return float(self.margins.eps(int(i), self.family.horizon(int(i))))
 
     def eps_of(self, task_index: np.ndarray) -> np.ndarray:
@@ -267,8 +267,8 @@ class Certificate:
         """C(., i) after ``input_map(i)`` as boundable layers: the MLP's body, then the parameterization's head.
         An LSTM's value depends on the states before it: ValueError."""
         if getattr(self.network, "sequential", False) or not hasattr(self.network, "body"):
-            raise ValueError(f"region verification covers MLP certificates only (a {self.kind} certificate's value "
-                             "depends on the states before it in its sequence)")
+            raise InvalidValueError(f"region verification covers MLP certificates only (a {self.kind} certificate's "
+                                    "value depends on the states before it in its sequence)")
         return [*self.network.body, *self.parameterization.head(int(i))]
 
     # --- files ------------------------------------------------------------------------------------

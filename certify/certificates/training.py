@@ -44,6 +44,7 @@ from certify.conditions import (
     decrease_transitions,
     violated,
 )
+from certify.errors import InvalidValueError
 from certify.options import from_kwargs
 from certify.tasks import TaskFamily
 from certify.trajectories import TrajectorySet
@@ -86,9 +87,10 @@ class TrainingConfig:
     def from_kwargs(cls, **kwargs) -> TrainingConfig:
         cfg = from_kwargs(cls, kwargs, "training option")
         if cfg.min_steps < 0 or cfg.max_steps < 1 or cfg.min_steps > cfg.max_steps:
-            raise ValueError(f"need 0 <= min_steps <= max_steps, max_steps >= 1; got {cfg.min_steps}, {cfg.max_steps}")
+            raise InvalidValueError(f"need 0 <= min_steps <= max_steps, max_steps >= 1; got {cfg.min_steps}, "
+                                    f"{cfg.max_steps}")
         if cfg.slack < 0 or cfg.stop_margin < 0:
-            raise ValueError("slack and stop_margin must be non-negative")
+            raise InvalidValueError("slack and stop_margin must be non-negative")
         return cfg
 
 

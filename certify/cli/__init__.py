@@ -10,6 +10,7 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+from pathlib import Path
 
 import typer
 
@@ -23,7 +24,6 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
-
 
 
 def _version(value: bool) -> None:
@@ -54,11 +54,19 @@ _register()
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the console script; returns the exit status."""
+    """Entry point of the console script; returns the exit status.
+
+    The error boundary: a ``certify.errors.CertifyError`` (a refusal of the user's input), a
+    usage error, or an ``OSError`` on a path the user gave (``user_path_error``) is one line
+    ``certify: error: ...`` on stderr and exit status 2; anything else is a bug of certify's,
+    one line ``certify: internal error: ...`` and exit status 1. ``CERTIFY_DEBUG=1``
+    re-raises either, with its traceback.
+    """
     from certify.errors import CertifyError
 
+    args = list(sys.argv[1:] if argv is None else argv)
     try:
-        result = app(args=argv, standalone_mode=False, prog_name="certify")
+        result = app(args=args, standalone_mode=False, prog_name="certify")
         return int(result or 0)
     except typer.Exit as e:  # --help, typer.Exit
         return int(e.exit_code or 0)
@@ -69,15 +77,47 @@ def main(argv: list[str] | None = None) -> int:
         if type(e).__name__ == "NoArgsIsHelpError":
             err_console.print(e.format_message(), highlight=False, markup=False)
             return 2
-        msg = " ".join(e.format_message().split())
-        err_console.print(f"certify: error: {msg}", highlight=False, markup=False, soft_wrap=True)
-        return 2
-    except (CertifyError, ValueError, OSError, KeyError) as e:
+        return _error(f"certify: error: {e.format_message()}", 2)
+    except CertifyError as e:
         if os.environ.get("CERTIFY_DEBUG"):  # developers: see the traceback
             raise
-        msg = str(e) if str(e) else type(e).__name__
-        err_console.print(f"certify: error: {msg}", highlight=False, markup=False, soft_wrap=True)
-        return 2
+        return _error(f"certify: error: {e or type(e).__name__}", 2)
+    except Exception as e:  # noqa: BLE001 - the boundary: every other exception is reported as one line
+        if os.environ.get("CERTIFY_DEBUG"):
+            raise
+        if isinstance(e, OSError) and user_path_error(e, args):
+            where = e.filename if e.filename2 is None else f"{e.filename} -> {e.filename2}"
+            return _error(f"certify: error: {where}: {e.strerror or e}", 2)
+        return _error(f"certify: internal error: {type(e).__name__}: {e} (rerun with CERTIFY_DEBUG=1 for the "
+                      "traceback; please report it)", 1)
+
+
+def _error(line: str, status: int) -> int:
+    """Print ``line`` flattened to one line on stderr (no markup) and return ``status``."""
+    err_console.print(" ".join(line.split()), highlight=False, markup=False, soft_wrap=True)
+    return status
+
+
+def user_path_error(error: OSError, args: list[str]) -> bool:
+    """Whether ``error`` concerns a path the user gave: a command-line value, the cache folder, or under either.
+
+    A file the error names counts when it is one of those paths, lies under one (what certify
+    writes under ``-o``), or is a folder above one (creating ``-o a/b`` fails at ``a``). An
+    ``OSError`` naming no file, or a file elsewhere, is certify's own problem.
+    """
+    from certify.evaluation import cache_root
+
+    names = [n for n in (error.filename, error.filename2) if isinstance(n, (str, bytes, os.PathLike))]
+    if not names:
+        return False
+    given = [v.partition("=")[2] if v.startswith("--") else v for v in args]
+    roots = {Path(v).resolve() for v in given if v and not v.startswith("-")} | {cache_root().resolve()}
+    top = Path(Path.cwd().anchor)
+    for name in names:
+        path = Path(os.fsdecode(name)).resolve()
+        if any(path == r or r in path.parents or (path in r.parents and path != top) for r in roots):
+            return True
+    return False
 
 
 def run() -> None:  # pragma: no cover - console script

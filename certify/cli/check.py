@@ -11,7 +11,19 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from certify.cli.common import callbacks, console, fail, tasks_option
+from certify.cli.common import (
+    agent_env,
+    callbacks,
+    console,
+    fail,
+    feed_choice,
+    given,
+    in_range,
+    output_folder,
+    show_warnings,
+    tasks_option,
+    zoo_agent,
+)
 
 
 def result_table(result, title: str) -> Table:
@@ -27,44 +39,72 @@ def result_table(result, title: str) -> Table:
 
 
 def check_command(
+    ctx: typer.Context,
     trajectories: Path | None = typer.Option(None, "--trajectories", help="trajectory set (.npz) to check"),
     agent: str | None = typer.Option(None, "--agent", help="agent to roll out and check: SB3 .zip, "
                                      "module:function, path.py:function, oracle:casadi|ompl, scripted:NAME"),
-    env: str = typer.Option("parking", "--env", help="environment of the agent"),
+    folder: Path | None = typer.Option(None, "-f", "--folder", help="rl-zoo log folder: the agent is the run's zip "
+                                       "(with --algo, --env, --exp-id, --load-best, ...), as rl-zoo's enjoy"),
+    algo: str | None = typer.Option(None, "--algo", help="rl-zoo algorithm folder with -f; else the zip's SB3 "
+                                    "algorithm, if certify cannot tell"),
+    exp_id: int = typer.Option(0, "--exp-id", help="with -f: the run ENV_N (0: the latest)"),
+    load_best: bool = typer.Option(False, "--load-best", help="with -f: the run's best_model.zip"),
+    load_checkpoint: int | None = typer.Option(None, "--load-checkpoint", min=0,
+                                               help="with -f: the checkpoint rl_model_N_steps.zip"),
+    load_last_checkpoint: bool = typer.Option(False, "--load-last-checkpoint",
+                                              help="with -f: the checkpoint with the most steps"),
+    env: str | None = typer.Option(None, "--env", help="environment of the agent (default: the one an agent zip "
+                                   "is for, else parking)"),
     certificate: Path | None = typer.Option(None, "--certificate",
                                             help="certificate file (.pt); with --agent, default: the env's "
                                                  "oracle-trained certificate (cached)"),
     output: Path = typer.Option(..., "-o", "--output", help="folder for report.json, counterexamples, plots"),
-    tasks: str | None = typer.Option(None, "--tasks", help="with --agent: tasks to roll out (default: all)"),
-    episodes: int = typer.Option(1, "--episodes", min=1, help="with --agent: episodes per task"),
-    seed: int = typer.Option(0, "--seed", help="with --agent: seeds start states and stochastic agents"),
+    tasks: str | None = typer.Option(None, "--tasks", help="tasks to roll out (--agent) or to check of the set "
+                                     "(--trajectories); default: all"),
+    episodes: int = typer.Option(2, "--episodes", min=1, help="with --agent: episodes per task"),
+    seed: int = typer.Option(0, "--seed", min=0, help="with --agent: seeds start states and stochastic agents"),
     trust_agent: bool = typer.Option(False, "--trust-agent", help="plain SB3 loading (runs the zip's pickles)"),
     stochastic: bool = typer.Option(False, "--stochastic", help="sample the agent's actions (default: deterministic)"),
-    threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
+    threshold: float = typer.Option(10.0, "--threshold", callback=in_range(0, 100),
+                                    help="pass at most this violation %"),
     fmt: str = typer.Option("parquet", "--format", help="counterexample file format: parquet or npz"),
-    feed: str | None = typer.Option(None, "--feed", help="LSTM feeding: single or concatenated"),
-    fail_over: float | None = typer.Option(None, "--fail-over", help="exit 1 if the test violation % exceeds this"),
+    feed: str | None = typer.Option(None, "--feed", callback=feed_choice,
+                                    help="LSTM certificates: feeding, single or concatenated"),
+    fail_over: float | None = typer.Option(None, "--fail-over", callback=in_range(0, 100),
+                                           help="exit 1 if the test violation % exceeds this (0 to 100)"),
     absorbing: bool = typer.Option(False, "--absorbing", help="count an episode ended by a constraint violation "
                                    "as absorbed there: one condition-2 violation (an extension of Definition 3.2)"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
 ) -> None:
     """Check trajectories, or an agent's rollouts, against a certificate (Definition 3.2)."""
-    from certify.evaluation import certificate_constraints, check_trajectories, load_certificate_file
+    from certify.evaluation import certificate_constraints, check_feed, check_trajectories, load_certificate_file
     from certify.trajectories import TrajectorySet
     from verifiers.counterexamples import WRITERS
 
-    if (trajectories is None) == (agent is None):
-        fail("give exactly one of --trajectories FILE or --agent SPEC")
+    if agent is not None and folder is not None:
+        fail("give the agent once: --agent SPEC or -f/--folder LOGS --algo ALGO")
+    if (trajectories is None) == (agent is None and folder is None):
+        fail("give exactly one of --trajectories FILE or --agent SPEC (or -f/--folder LOGS --algo ALGO)")
     if fmt not in WRITERS:
         fail(f"--format: unknown format {fmt!r}; choose one of: {', '.join(sorted(WRITERS))}")
-    if agent is not None:
-        art, title = _check_agent(agent, env, certificate, output, tasks, episodes, seed, trust_agent, stochastic,
-                                  threshold, fmt, quiet, absorbing, feed)
+    if agent is not None or folder is not None:
+        spec = agent or zoo_agent(folder, algo, env, exp_id, load_best, load_checkpoint, load_last_checkpoint)
+        art, title = _check_agent(spec, agent_env(env, [spec]), certificate, output, tasks, episodes, seed,
+                                  trust_agent, stochastic, threshold, fmt, quiet, absorbing, feed, fail_over, algo)
     else:
+        ignored = given(ctx, "env", "episodes", "seed", "trust_agent", "stochastic", "algo", "exp_id", "load_best",
+                        "load_checkpoint", "load_last_checkpoint")
+        if ignored:
+            fail(f"{', '.join(ignored)}: only with --agent (with --trajectories the set is checked as it is)")
         if certificate is None:
             fail("--trajectories needs --certificate")
-        ts = TrajectorySet.load(trajectories)
+        output_folder(output)
+        ts = _selected(TrajectorySet.load(trajectories), trajectories, tasks)
         cert = load_certificate_file(certificate)
+        check_feed(cert, feed)
+        if fail_over is not None and not (ts.task_index >= cert.family.n_train).any():
+            fail(f"--fail-over gates on the test tasks' violation %, but {trajectories} holds no test-task "
+                 f"trajectory (tasks {cert.family.n_train} and up)")
         art = check_trajectories(ts, cert, output, threshold=threshold, certificate_path=certificate, fmt=fmt,
                                  feed=feed, inputs={"trajectories": trajectories, "certificate": certificate},
                                  unsafe=certificate_constraints(cert) if absorbing else None)
@@ -83,17 +123,42 @@ def check_command(
         raise typer.Exit(1)
 
 
+def _selected(ts, path: Path, tasks: str | None):
+    """The trajectories of ``--tasks`` in the set (all without it); an empty selection or set is refused."""
+    import numpy as np
+
+    if len(ts) == 0:
+        fail(f"--trajectories {path}: the set holds no trajectory, there is nothing to check")
+    if tasks is None:
+        return ts
+    indices = tasks_option(None, tasks)
+    sel = np.isin(ts.task_index, indices)
+    if not sel.any():
+        have = ",".join(str(i) for i in np.unique(ts.task_index))
+        fail(f"--tasks {tasks}: {path} holds no trajectory of these tasks (its tasks: {have})")
+    return ts.select(sel)
+
+
 def _check_agent(spec, env, certificate, output, tasks, episodes, seed, trust, stochastic, threshold, fmt, quiet,
-                 absorbing=False, feed=None):
+                 absorbing=False, feed=None, fail_over=None, algo=None):
     """Roll the agent out and check it (one agent, one certificate: files directly under ``output``)."""
     from certify.envs import make_model
-    from certify.evaluation import check_agent, load_agents, resolve_certificates
+    from certify.evaluation import OracleCertificateConfig, check_agent, check_feed, load_agents, resolve_certificates
 
     model = make_model(env)
     indices = tasks_option(model, tasks)
-    (loaded,) = load_agents([spec], model, trust, stochastic)
+    if fail_over is not None and max(indices) < model.family().n_train:
+        fail(f"--fail-over gates on the test tasks' violation %, but --tasks names only training tasks "
+             f"(test tasks are {model.family().n_train} and up)")
+    if feed is not None and certificate is None:
+        fail(f"--feed {feed}: the feeding applies to LSTM certificates; the default certificate is an "
+             f"{OracleCertificateConfig().network.upper()}")
+    output_folder(output)
+    (loaded,) = load_agents([spec], model, trust, stochastic, algo=algo)
+    show_warnings([loaded])
     cb = callbacks(quiet)
     (bundle,) = resolve_certificates(model, [certificate] if certificate else [], cb["notify"])
+    check_feed(bundle.certificate, feed)
     run = check_agent(loaded, model, bundle, indices, episodes, seed, output, threshold=threshold, fmt=fmt,
                       unsafe=model.violates if absorbing else None, feed=feed, **cb)
     art = run.checks[bundle.label]

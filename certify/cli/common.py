@@ -3,25 +3,127 @@
 from __future__ import annotations
 
 import contextlib
+import math
+import os
+import time
 from collections.abc import Callable, Iterator, Sequence
 from functools import partial
+from pathlib import Path
+from typing import Any, NoReturn
 
-from rich.console import Console
+import typer
+from rich.console import Console, ConsoleDimensions
 
 from certify.errors import CertifyError
 from certify.evaluation import TaskRangeError, task_indices
 
-console = Console()
-err_console = Console(stderr=True)
+LOG_WIDTH = 200
+"""Columns the consoles lay out off a terminal (CI logs, pipes, files), unless $COLUMNS says otherwise."""
+PROGRESS_EVERY_S = 10.0
+"""Off a terminal, a progress line at most this often (and one when the work is done)."""
+DEFAULT_ENV = "parking"
+"""The environment of ``--env`` when it is omitted and no agent zip tells another."""
+
+
+class _Console(Console):
+    """A rich console whose width off a terminal is ``LOG_WIDTH``, not rich's 80.
+
+    At 80 columns rich shrinks tables until headers read "solv..." and numbers lose their
+    exponent; a log is read in an editor or a CI page, which scroll sideways.
+    """
+
+    @property
+    def size(self) -> ConsoleDimensions:
+        size = Console.size.fget(self)
+        if self.is_terminal or "COLUMNS" in os.environ:
+            return size
+        return ConsoleDimensions(max(size.width, LOG_WIDTH), size.height)
+
+    @size.setter
+    def size(self, new_size: tuple[int, int]) -> None:
+        Console.size.fset(self, new_size)
+
+
+# no emoji codes: ":-1:" in "--region tube:-1: ..." must not print as a thumbs-down
+console = _Console(emoji=False)
+err_console = _Console(stderr=True, emoji=False)
 
 
 class UsageError(CertifyError):
     """Bad command-line input (exit status 2)."""
 
 
-def fail(message: str) -> None:
+def fail(message: str) -> NoReturn:
     """Stop the command with one line on stderr and exit status 2."""
     raise UsageError(message)
+
+
+def in_range(low: float | None = None, high: float | None = None) -> Callable[[Any], Any]:
+    """A typer option callback: the value (if given) must be finite and within [low, high].
+
+    Refused at parse time, the message naming the option ("Invalid value for '--fail-over': ...").
+    Typer's own ``min``/``max`` let ``nan`` through (every comparison with it is false).
+    """
+
+    def check(value: Any) -> Any:
+        if value is None:
+            return None
+        if not math.isfinite(value):
+            raise typer.BadParameter(f"{value} is not a finite number")
+        if low is not None and value < low:
+            raise typer.BadParameter(f"{value:g} is below {low:g}" + (f" (range {low:g} to {high:g})"
+                                                                       if high is not None else ""))
+        if high is not None and value > high:
+            raise typer.BadParameter(f"{value:g} is above {high:g}" + (f" (range {low:g} to {high:g})"
+                                                                        if low is not None else ""))
+        return value
+
+    return check
+
+
+def given(ctx: typer.Context, *names: str) -> list[str]:
+    """The options among the parameters ``names`` that the command line set (not left at their default), spelled
+    as the user would (``--episodes``), in the command's order: for refusing options that would be ignored."""
+    # by name: typer may bring its own copy of click, whose ParameterSource is another enum
+    sources = {p.name: getattr(ctx.get_parameter_source(p.name), "name", "DEFAULT") for p in ctx.command.params}
+    return [max(p.opts, key=len) for p in ctx.command.params
+            if p.name in names and sources[p.name] not in ("DEFAULT", "DEFAULT_MAP")]
+
+
+def feed_choice(value: str | None) -> str | None:
+    """A typer callback for ``--feed``: None, or one of the LSTM feedings (``certify.certificates.networks.FEEDS``)."""
+    from certify.certificates.networks import FEEDS
+
+    if value is not None and value not in FEEDS:
+        raise typer.BadParameter(f"{value!r} is not an LSTM feeding; choose one of: {', '.join(FEEDS)}")
+    return value
+
+
+def output_folder(path: Path) -> Path:
+    """``-o FOLDER``, refused before any work if certify could not write there (``certify.files.ensure_writable``)."""
+    from certify.files import ensure_writable
+
+    return ensure_writable(path, "-o", folder=True)
+
+
+def output_file(path: Path | None) -> Path | None:
+    """``-o FILE`` (None: no output), refused before any work if certify could not write it."""
+    from certify.files import ensure_writable
+
+    return None if path is None else ensure_writable(path, "-o")
+
+
+def warn(message: str) -> None:
+    """One warning line on stderr (never hidden by --quiet: it is about the result, not progress)."""
+    err_console.print(f"certify: warning: {' '.join(str(message).split())}", highlight=False, markup=False,
+                      soft_wrap=True)
+
+
+def show_warnings(agents: Sequence) -> None:
+    """Print every agent's loading warnings (``agent.warnings``), one line each."""
+    for agent in agents:
+        for w in getattr(agent, "warnings", ()):
+            warn(w)
 
 
 def tasks_option(model, tasks: str | None, default: Sequence[int] | None = None) -> list[int]:
@@ -34,12 +136,17 @@ def tasks_option(model, tasks: str | None, default: Sequence[int] | None = None)
 
 @contextlib.contextmanager
 def progress_bar(label: str, total: int, enabled: bool = True) -> Iterator[Callable[[int], None] | None]:
-    """A rich progress bar over ``total`` items, or None when disabled (not a terminal, or --quiet).
+    """A rich progress bar over ``total`` items on a terminal, progress lines elsewhere, None with --quiet.
 
-    Yields a callable taking the number of items done so far.
+    Yields a callable taking the number of items done so far. Off a terminal (CI, pipes) it
+    prints "label: done/total" on stderr at most every ``PROGRESS_EVERY_S`` seconds and when
+    the last item is done, so that a long run shows it is alive without flooding the log.
     """
-    if not (enabled and show_progress()):
+    if not enabled:
         yield None
+        return
+    if not show_progress():
+        yield _progress_lines(label, total)
         return
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -79,3 +186,72 @@ def comparison_table(runs, threshold: float):
 def show_progress() -> bool:
     """Progress bars only on a terminal."""
     return console.is_terminal
+
+
+def _progress_lines(label: str, total: int) -> Callable[[int], None]:
+    """``update(done)`` printing "label: done/total (elapsed)" lines at a modest rate (``progress_bar``)."""
+    start = time.monotonic()
+    last = [start]  # when the last line was printed (a closure, no module state)
+
+    def update(done: int) -> None:
+        now = time.monotonic()
+        if done >= total or now - last[0] >= PROGRESS_EVERY_S:
+            last[0] = now
+            err_console.print(f"{label}: {done}/{total} ({now - start:.0f} s)", highlight=False, markup=False)
+
+    return update
+
+
+def zoo_agent(folder: Path | None, algo: str | None, env: str | None, exp_id: int, load_best: bool,
+              load_checkpoint: int | None, load_last_checkpoint: bool) -> str | None:
+    """The agent zip of rl-zoo's spelling ``-f LOGS --algo ALGO [--env ENV] [--exp-id N] [--load-best] ...``.
+
+    ``certify.agents.rlzoo.resolve_run_zip``; None without ``-f``. Without ``--env`` the env is
+    the one env of the runs in ``LOGS/ALGO`` (refused when there are several, or none).
+    """
+    import re
+
+    from certify.agents.rlzoo import resolve_run_zip
+
+    if folder is None:
+        given = [name for name, on in (("--exp-id", exp_id != 0), ("--load-best", load_best),
+                                       ("--load-checkpoint", load_checkpoint is not None),
+                                       ("--load-last-checkpoint", load_last_checkpoint)) if on]
+        if given:
+            fail(f"{', '.join(given)} apply to an rl-zoo log folder: give -f/--folder LOGS --algo ALGO")
+        return None
+    if algo is None:
+        fail("-f/--folder needs --algo (the rl-zoo algorithm folder, e.g. --algo ppo)")
+    if env is None:
+        runs = Path(folder) / algo
+        envs = sorted({m.group(1) for d in (runs.iterdir() if runs.is_dir() else ())
+                       for m in [re.fullmatch(r"(.+)_\d+", d.name)] if m and d.is_dir()})
+        if len(envs) != 1:
+            fail(f"-f {folder} --algo {algo}: give --env (runs there: {', '.join(envs) or 'none'})")
+        env = envs[0]
+    return str(resolve_run_zip(folder, algo, env, exp_id=exp_id, load_best=load_best,
+                               load_checkpoint=load_checkpoint, load_last_checkpoint=load_last_checkpoint))
+
+
+def agent_env(env: str | None, specs: Sequence[str]) -> str:
+    """``--env``, or when omitted the environment the agent zips are for (``certify.agents.infer``), said on stderr.
+
+    Agents that are not zips tell no environment: the default is ``DEFAULT_ENV``.
+    """
+    from certify.agents.infer import infer_env
+
+    if env is not None:
+        return env
+    zips = [s for s in specs if str(s).lower().endswith(".zip") and Path(s).is_file()]
+    if not zips:
+        return DEFAULT_ENV
+    found = {s: infer_env(s) for s in zips}
+    names = sorted({f.env for f in found.values()})
+    if len(names) > 1:
+        which = ", ".join(f"{Path(s).name}: {f.env}" for s, f in found.items())
+        fail(f"the agents are for different environments ({which}); give --env")
+    how = "; ".join(f"{Path(s).name}: " + (f"its rl-zoo run records {f.detail}" if f.source == "rl-zoo"
+                                           else "its observation and action spaces fit")
+                    for s, f in found.items())
+    err_console.print(f"certify: --env {names[0]} (inferred: {how})", highlight=False, markup=False, soft_wrap=True)
+    return names[0]

@@ -6,19 +6,42 @@ from pathlib import Path
 
 import typer
 
-from certify.cli.common import callbacks, comparison_table, console, fail, tasks_option
+from certify.cli.common import (
+    agent_env,
+    callbacks,
+    comparison_table,
+    console,
+    fail,
+    in_range,
+    output_folder,
+    show_warnings,
+    tasks_option,
+    zoo_agent,
+)
 
 
 def compare_command(
     agent: list[str] = typer.Option([], "--agent", help="agent (repeat): SB3 .zip, module:function, oracle:casadi"),
-    env: str = typer.Option("parking", "--env", help="environment name"),
+    folder: Path | None = typer.Option(None, "-f", "--folder", help="rl-zoo log folder: one more agent, the run's "
+                                       "zip (with --algo, --env, --exp-id, --load-best, ...), as rl-zoo's enjoy"),
+    algo: str | None = typer.Option(None, "--algo", help="rl-zoo algorithm folder with -f; else the zips' SB3 "
+                                    "algorithm, if certify cannot tell"),
+    exp_id: int = typer.Option(0, "--exp-id", help="with -f: the run ENV_N (0: the latest)"),
+    load_best: bool = typer.Option(False, "--load-best", help="with -f: the run's best_model.zip"),
+    load_checkpoint: int | None = typer.Option(None, "--load-checkpoint", min=0,
+                                               help="with -f: the checkpoint rl_model_N_steps.zip"),
+    load_last_checkpoint: bool = typer.Option(False, "--load-last-checkpoint",
+                                              help="with -f: the checkpoint with the most steps"),
+    env: str | None = typer.Option(None, "--env", help="environment name (default: the one the agent zips are "
+                                   "for, else parking)"),
     certificate: list[Path] = typer.Option([], "--certificate", help="certificate file(s); default: the env's"),
     rl_certificates: bool = typer.Option(False, "--rl-certificates",
                                          help="also train each agent's own certificate on its training tasks"),
     tasks: str | None = typer.Option(None, "--tasks", help="tasks to roll out (default: all tasks of the family)"),
     episodes: int = typer.Option(2, "--episodes", min=1, help="episodes per task"),
-    seed: int = typer.Option(0, "--seed", help="seeds start states and stochastic agents"),
-    threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
+    seed: int = typer.Option(0, "--seed", min=0, help="seeds start states and stochastic agents"),
+    threshold: float = typer.Option(10.0, "--threshold", callback=in_range(0, 100),
+                                    help="pass at most this violation %"),
     trust_agent: bool = typer.Option(False, "--trust-agent", help="plain SB3 loading (runs the zip's pickles)"),
     stochastic: bool = typer.Option(False, "--stochastic", help="sample actions (default: deterministic)"),
     output: Path = typer.Option(..., "-o", "--output", help="folder for reports, counterexamples and plots"),
@@ -29,11 +52,16 @@ def compare_command(
     from certify.evaluation import evaluate_agents, load_agents, resolve_certificates
     from certify.reports import write_comparison
 
-    if not agent:
-        fail("give at least one --agent")
+    zoo = zoo_agent(folder, algo, env, exp_id, load_best, load_checkpoint, load_last_checkpoint)
+    specs = [*agent, *([zoo] if zoo else [])]
+    if not specs:
+        fail("give at least one --agent (or -f/--folder LOGS --algo ALGO)")
+    env = agent_env(env, specs)
     model = make_model(env)
     indices = tasks_option(model, tasks)
-    agents = load_agents(agent, model, trust_agent, stochastic)
+    output_folder(output)
+    agents = load_agents(specs, model, trust_agent, stochastic, algo=algo if zoo is None else None)
+    show_warnings(agents)
     cb = callbacks(quiet)
     certs = resolve_certificates(model, certificate, cb["notify"])
     runs = evaluate_agents(agents, model, certs, indices, episodes, seed, output, threshold=threshold,

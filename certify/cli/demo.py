@@ -15,7 +15,7 @@ from pathlib import Path
 
 import typer
 
-from certify.cli.common import callbacks, comparison_table, console, tasks_option
+from certify.cli.common import callbacks, comparison_table, console, fail, in_range, output_folder, tasks_option
 
 
 def demo_command(
@@ -25,17 +25,23 @@ def demo_command(
     episodes: int = typer.Option(2, "--episodes", min=1, help="episodes per task for the agents"),
     oracle_episodes: int = typer.Option(4, "--oracle-episodes", min=1, help="oracle trajectories per training task"),
     tasks: str | None = typer.Option(None, "--tasks", help="tasks to check (default: all tasks of the family)"),
-    seed: int = typer.Option(0, "--seed", help="seeds starts, planners and certificate training"),
-    threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
+    seed: int = typer.Option(0, "--seed", min=0, help="seeds starts, planners and certificate training"),
+    threshold: float = typer.Option(10.0, "--threshold", callback=in_range(0, 100),
+                                    help="pass at most this violation %"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
 ) -> None:
     """Run the whole pipeline (oracle -> certificate -> check agents) and write reports and plots."""
     from certify.envs import make_model
     from certify.evaluation import run_demo
+    from planners.registry import planner_names
 
     model = make_model(env)
+    indices = tasks_option(model, tasks)
+    if planner.lower() not in planner_names():  # before the output folder fills
+        fail(f"--planner: unknown planner {planner!r}; choose one of: {', '.join(planner_names())}")
+    output_folder(output)
     demo = run_demo(model, output, planner=planner, episodes=episodes, oracle_episodes=oracle_episodes,
-                    tasks=tasks_option(model, tasks), seed=seed, threshold=threshold, **callbacks(quiet))
+                    tasks=indices, seed=seed, threshold=threshold, **callbacks(quiet))
     console.print(comparison_table(demo.runs, threshold))
     console.print(f"wrote {output}/ (summary.md, violations.png, report.json, agents/) in {demo.seconds:.0f} s")
 

@@ -8,7 +8,30 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from certify.cli.common import console, fail, progress_bar, show_progress, tasks_option
+from certify.cli.common import (
+    agent_env,
+    console,
+    fail,
+    output_file,
+    progress_bar,
+    show_warnings,
+    tasks_option,
+    zoo_agent,
+)
+from certify.envs import registry
+
+
+def _baselines() -> str:
+    """The scripted policies by environment, for ``--policy``'s help (the registry's, so that they agree)."""
+    return "; ".join(f"{spec.name}: {', '.join(spec.scripted)}" for spec in registry.values() if spec.scripted)
+
+
+def default_policy(model) -> str:
+    """The scripted policy ``rollout`` uses without --agent or --policy: the env's first baseline, else random."""
+    from certify.envs import spec_of
+
+    spec = spec_of(model)
+    return next(iter(spec.scripted), "random") if spec is not None else "random"
 
 
 def summary_table(ts, family, title: str) -> Table:
@@ -24,48 +47,67 @@ def summary_table(ts, family, title: str) -> Table:
 
 
 def rollout_command(
-    env: str = typer.Option("parking", "--env", help="environment name"),
+    env: str | None = typer.Option(None, "--env", help="environment name (default: the one an agent zip is for, "
+                                   "else parking)"),
     agent: str | None = typer.Option(
         None, "--agent", help="agent: an SB3 .zip, module:function, path.py:function, oracle:casadi|ompl, "
                               "scripted:NAME"),
-    policy: str | None = typer.Option(None, "--policy", help="scripted policy: path-follower (default) or random"),
+    folder: Path | None = typer.Option(None, "-f", "--folder", help="rl-zoo log folder: the agent is the run's zip "
+                                       "(with --algo, --env, --exp-id, --load-best, ...), as rl-zoo's enjoy"),
+    exp_id: int = typer.Option(0, "--exp-id", help="with -f: the run ENV_N (0: the latest)"),
+    load_best: bool = typer.Option(False, "--load-best", help="with -f: the run's best_model.zip"),
+    load_checkpoint: int | None = typer.Option(None, "--load-checkpoint", min=0,
+                                               help="with -f: the checkpoint rl_model_N_steps.zip"),
+    load_last_checkpoint: bool = typer.Option(False, "--load-last-checkpoint",
+                                              help="with -f: the checkpoint with the most steps"),
+    policy: str | None = typer.Option(None, "--policy", help=f"scripted policy instead of an agent: the env's "
+                                      f"baseline (the default; {_baselines()}) or random"),
     trust_agent: bool = typer.Option(False, "--trust-agent",
                                      help="load the SB3 zip with plain SB3 loading (runs its pickled code)"),
-    algo: str | None = typer.Option(None, "--algo", help="SB3 algorithm of the zip, if certify cannot tell"),
+    algo: str | None = typer.Option(None, "--algo", help="rl-zoo algorithm folder with -f; else the SB3 algorithm "
+                                    "of the zip, if certify cannot tell"),
     stochastic: bool = typer.Option(False, "--stochastic", help="sample the agent's actions (default: deterministic)"),
     tasks: str = typer.Option("0-19", "--tasks", help="task indices, e.g. 5-19 or 0,2,4"),
     episodes: int = typer.Option(1, "--episodes", min=1, help="episodes per task"),
-    seed: int = typer.Option(0, "--seed", help="seeds start states, random policies and stochastic agents"),
+    seed: int = typer.Option(0, "--seed", min=0, help="seeds start states, random policies and stochastic agents"),
     output: Path | None = typer.Option(None, "-o", "--output", help="write the trajectory set (.npz) here"),  # noqa: B008
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar and no table"),
 ) -> None:
     """Roll an agent on tasks of an environment's family (batched) and print per-task results."""
     from certify.envs import make_model
 
+    if agent is not None and folder is not None:
+        fail("give the agent once: --agent SPEC or -f/--folder LOGS --algo ALGO")
+    if agent is None and folder is None and (trust_agent or stochastic or algo):
+        fail("--trust-agent, --stochastic and --algo apply to --agent")
+    agent = agent or zoo_agent(folder, algo, env, exp_id, load_best, load_checkpoint, load_last_checkpoint)
+    if agent is not None and policy is not None:
+        fail("give either --agent or --policy, not both")
+    env = agent_env(env, [agent] if agent is not None else [])
     model = make_model(env)
     family = model.family()
     indices = tasks_option(model, tasks)
-    if agent is not None and policy is not None:
-        fail("give either --agent or --policy, not both")
-    if agent is None and (trust_agent or stochastic or algo):
-        fail("--trust-agent, --stochastic and --algo apply to --agent")
+    output_file(output)
+    total = len(indices) * episodes
     if agent is not None:
         from certify.agents import load_agent
 
         loaded = load_agent(agent, model, trust=trust_agent, deterministic=not stochastic, algo=algo)
-        total = len(indices) * episodes
-        with progress_bar(f"rollout {loaded.name}", total, show_progress() and not quiet) as progress:
+        show_warnings([loaded])
+        with progress_bar(f"rollout {loaded.name}", total, not quiet) as progress:
             ts = loaded.rollout(model, indices, episodes=episodes, seed=seed, progress=progress)
         mode = "stochastic" if stochastic else "deterministic"
         title = f"{env}: {loaded.name} ({loaded.describe().get('kind')}, {mode}), seed {seed}"
     else:
-        from certify.simulator_rollout import rollout_any
         from certify.policies import scripted_policy
+        from certify.simulator_rollout import rollout_any
 
-        name = policy or "path-follower"
+        name = policy or default_policy(model)
         pol = scripted_policy(name, model, seed)
         # through the simulator where the model needs one (Fetch), as agents are rolled out
-        ts = rollout_any(model, pol, indices, episodes=episodes, seed=seed, meta={"policy": name})
+        with progress_bar(f"rollout {name}", total, not quiet) as progress:
+            ts = rollout_any(model, pol, indices, episodes=episodes, seed=seed, meta={"policy": name},
+                             progress=progress)
         title = f"{env}: {name}, seed {seed}"
     if not quiet:
         console.print(summary_table(ts, family, title))

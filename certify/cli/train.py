@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from certify.cli.common import console, fail
+from certify.cli.common import console, fail, feed_choice, output_file
 
 STRUCTURE_OF_PARAM = {"structured": "levels", "paper": "offsets"}  # --model convex: --param -> structure
 
@@ -37,13 +37,18 @@ def train_convex(trajectories: Path, param: str, output: Path, tasks: str | None
     """
     import numpy as np
 
+    from certify.certificates.training import refuse_unsolved
     from certify.evaluation import trajectory_env
+    from certify.files import ensure_writable
     from certify.reports import write_json
     from verifiers.convex import synthesize_for_family
 
     if param not in STRUCTURE_OF_PARAM:
         fail(f"--param: unknown parameterization {param!r}; choose one of: {', '.join(sorted(STRUCTURE_OF_PARAM))}")
+    output_file(output)
+    ensure_writable(Path(f"{output}.conflicts.json"), "-o")
     train, family = _training_set(trajectories, env, tasks)
+    refuse_unsolved(train)  # as the neural models: a certificate is learned from solutions of the tasks
     name, params = trajectory_env(train, env)
     t0 = time.perf_counter()
     res = synthesize_for_family(train, family, basis=basis, env=name, structure=STRUCTURE_OF_PARAM[param],
@@ -69,13 +74,15 @@ def train_command(
     trajectories: Path = typer.Option(..., "--trajectories", help="trajectory set (.npz) that solves its tasks"),
     model: str = typer.Option("mlp", "--model", help="certificate network: mlp or lstm; or convex (LP synthesis)"),
     param: str = typer.Option("structured", "--param", help="parameterization: structured (default) or paper"),
-    seed: int = typer.Option(0, "--seed", help="seeds the network initialization"),
+    seed: int = typer.Option(0, "--seed", min=0, help="seeds the network initialization"),
     output: Path = typer.Option(..., "-o", "--output", help="write the certificate (.pt) here"),
     tasks: str | None = typer.Option(None, "--tasks", help="tasks to train on (default: the training tasks)"),
     env: str | None = typer.Option(None, "--env", help="environment, when the trajectory file does not name one"),
     max_steps: int = typer.Option(5000, "--max-steps", min=1, help="cap on training epochs"),
     min_steps: int = typer.Option(100, "--min-steps", min=0, help="epochs before the stopping test applies"),
-    feed: str = typer.Option("single", "--feed", help="LSTM feeding: single (each trajectory alone) or concatenated"),
+    feed: str | None = typer.Option(None, "--feed", callback=feed_choice,
+                                    help="--model lstm: feeding, single (each trajectory alone; the default) or "
+                                         "concatenated"),
 ) -> None:
     """Train a certificate (Definition 3.2) and print epochs, final loss, training violations and time."""
     import numpy as np
@@ -84,18 +91,21 @@ def train_command(
     from certify.certificates.models import PARAMETERIZATIONS
     from certify.certificates.networks import NETWORKS
 
+    if feed is not None and model != "lstm":
+        fail(f"--feed {feed}: the feeding applies to LSTM certificates (--model lstm), not --model {model}")
     if model == "convex":  # convex synthesis (verifiers.convex): its own small branch
         return train_convex(trajectories, param, output, tasks, env)
     if model not in NETWORKS:
-        fail(f"--model: unknown network {model!r}; choose one of: {', '.join(sorted(NETWORKS))}")
+        fail(f"--model: unknown model {model!r}; choose one of: {', '.join([*sorted(NETWORKS), 'convex'])}")
     if param not in PARAMETERIZATIONS:
         fail(f"--param: unknown parameterization {param!r}; choose one of: {', '.join(sorted(PARAMETERIZATIONS))}")
     if min_steps > max_steps:
         fail(f"--min-steps ({min_steps}) exceeds --max-steps ({max_steps})")
+    output_file(output)
     train, family = _training_set(trajectories, env, tasks)
     t0 = time.perf_counter()
     cert, log = train_certificate(train, family, model=model, param=param, seed=seed, max_steps=max_steps,
-                                  min_steps=min_steps, feed=feed)
+                                  min_steps=min_steps, feed=feed or "single")
     elapsed = time.perf_counter() - t0
     cert.save(output)
     table = Table(title=f"certificate {cert.kind}, seed {seed}")

@@ -6,14 +6,14 @@ from pathlib import Path
 
 import typer
 
-from certify.cli.common import console, fail, show_progress
+from certify.cli.common import console, fail, output_file, show_progress
 
 
 def train_agent_command(
     env: str = typer.Option("parking", "--env", help="environment name"),
     algo: str = typer.Option("ppo", "--algo", help="training algorithm (ppo)"),
     variant: str = typer.Option(..., "--variant", help="agent design: clip-x (generalizes) or time (does not)"),
-    seed: int = typer.Option(0, "--seed", help="seeds PPO and the environment's task and start draws"),
+    seed: int = typer.Option(0, "--seed", min=0, help="seeds PPO and the environment's task and start draws"),
     timesteps: int = typer.Option(1_000_000, "--timesteps", min=1, help="environment steps to train for"),
     output: Path = typer.Option(..., "-o", "--output", help="write the SB3 zip here"),  # noqa: B008
     eval_episodes: int = typer.Option(10, "--eval-episodes", min=0,
@@ -28,6 +28,7 @@ def train_agent_command(
     get_variant(variant)  # bad names fail before any work
     if output.suffix != ".zip":
         fail(f"-o {output}: the agent file must end in .zip")
+    output_file(output)
     run = train(model, variant, seed, timesteps, output, algo=algo, progress=show_progress() and not quiet)
     console.print(f"trained {run.algo} variant {run.variant} (seed {run.seed}, {run.timesteps} steps) on tasks "
                   f"{run.tasks[0]}-{run.tasks[-1]}; wrote {output}")

@@ -18,7 +18,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from certify.cli.common import console, fail, tasks_option
+from certify.cli.common import console, fail, in_range, output_folder, progress_bar, show_warnings, tasks_option
 
 
 def verify_command(
@@ -32,16 +32,19 @@ def verify_command(
                                      "tasks, or the family's test tasks)"),
     conditions: str = typer.Option("2", "--conditions", help="conditions to check: 2, 1,2 or 1,2,3 (3: G_i "
                                    "against task i+1's start set, whatever --region says)"),
-    timeout: float = typer.Option(10.0, "--timeout", min=0.0, help="seconds per region and condition"),
+    timeout: float = typer.Option(10.0, "--timeout", callback=in_range(0, None), help="seconds per region and "
+                                  "condition"),
     max_boxes: int = typer.Option(200_000, "--max-boxes", min=1, help="boxes per region before 'unknown'"),
     bounds: str = typer.Option("crown", "--bounds", help="bound method: crown, crown-ibp or ibp"),
-    seed: int = typer.Option(0, "--seed", help="seed of the falsifier"),
+    seed: int = typer.Option(0, "--seed", min=0, help="seed of the falsifier"),
     trust_agent: bool = typer.Option(False, "--trust-agent", help="load the agent zip with pickle (trusted files)"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
 ) -> None:
     """Prove or falsify the certificate's conditions on whole regions of states (MLP certificates)."""
     from certify.certificates import certificate_sha256
-    from certify.envs import make_model
-    from certify.evaluation import load_certificate_file
+    from certify.envs import env_spec, make_model
+    from certify.errors import CertifyError
+    from certify.evaluation import counting, ensure_same_env, load_certificate_file
     from certify.reports import provenance
     from certify.trajectories import TrajectorySet
     from verifiers.bounds import BOUND_METHODS
@@ -64,6 +67,8 @@ def verify_command(
         conds = ()
     if not conds or not set(conds) <= {1, 2, 3}:
         fail(f"--conditions: region verification checks conditions 1, 2 and 3, got {conditions!r}")
+    _check_region(region)
+    output_folder(output)
     cert = load_certificate_file(certificate)
     if getattr(cert, "model", None) == "lstm":
         fail(f"region verification covers MLP certificates (and convex ones); this is a {cert.kind} certificate, whose "
@@ -72,12 +77,17 @@ def verify_command(
         layered = from_certificate(cert)
     except ValueError as e:
         fail(str(e))
+    if env is not None and cert.env and env_spec(env).name != env_spec(cert.env).name:
+        fail(f"--env {env}: the certificate {certificate} is of environment {cert.env!r} "
+             f"({env_spec(cert.env).label or cert.env}); verify it on that environment")
     env_name = env or cert.env
     if not env_name:
         fail("the certificate names no environment; give --env")
     model = make_model(env_name, **cert.family_params)
     family = model.family()
     ts = TrajectorySet.load(trajectories) if trajectories is not None else None
+    if ts is not None:
+        ensure_same_env(ts, cert, what=f"the trajectories {trajectories}")
     task_list = tasks_option(model, tasks, sorted({int(i) for i in ts.task_index}) if ts is not None
                              else family.test_indices)
     policy = None
@@ -87,27 +97,34 @@ def verify_command(
         from verifiers.policy_networks import sb3_state_policy
 
         loaded = load_agent(agent, model, trust=trust_agent)
+        show_warnings([loaded])
         if getattr(loaded, "kind", None) != "sb3":
             fail(f"region verification needs the agent's policy as a network (an SB3 zip); {agent!r} is a "
                  f"{getattr(loaded, 'kind', type(loaded).__name__)} agent; give --trajectories to use its "
                  "recorded actions instead")
         try:
             policy = NetworkPolicy(sb3_state_policy(loaded, model), bounds=bounds, name=loaded.name)
-        except (TypeError, ValueError) as e:
+        except CertifyError as e:
             fail(f"agent {agent!r}: {e}")
         agent_info = loaded.describe()
     state_conds = tuple(c for c in conds if c != 3)
-    regs = regions_from_spec(region, task_list, family, trajectories=ts, has_agent=policy is not None) \
-        if state_conds else []
+    try:
+        regs = regions_from_spec(region, task_list, family, trajectories=ts, has_agent=policy is not None) \
+            if state_conds else []
+    except CertifyError as e:
+        fail(f"--region {region}: {e}")
     if state_conds and not regs:
         fail(f"no regions: {region!r} over tasks {task_list} gave none")
     if any(r.low.size != model.state_dim for r in regs):
         fail(f"--region {region!r}: regions of {env_name} states need {model.state_dim} numbers per bound")
     settings = RunSettings(conditions=state_conds, bounds=bounds,
                            search=SearchSettings(timeout_s=timeout, max_boxes=max_boxes, seed=seed))
-    console.print(f"verifying {len(regs)} regions x {len(state_conds)} condition(s) ({region}, tasks {task_list})"
-                  + (f" and condition 3 on {len(task_list)} task boundaries" if 3 in conds else ""))
-    records = run_regions(layered, model, regs, agent=policy, settings=settings) if state_conds else []
+    if not quiet:
+        console.print(f"verifying {len(regs)} regions x {len(state_conds)} condition(s) ({region}, tasks "
+                      f"{task_list})" + (f" and condition 3 on {len(task_list)} task boundaries" if 3 in conds else ""))
+    with progress_bar("verifying regions", len(regs) * len(state_conds), enabled=not quiet) as update:
+        records = run_regions(layered, model, regs, agent=policy, settings=settings,
+                              progress=counting(update)) if state_conds else []
     if 3 in conds:
         records += run_boundary(layered, model, task_list, settings)
     out = Path(output)
@@ -133,6 +150,20 @@ def verify_command(
                               f"{sum(r.time_s for r in rs):.1f}")
     console.print(table)
     console.print(f"wrote {', '.join(str(f) for f in files)}")
+
+
+def _check_region(region: str) -> None:
+    """Refuse a ``tube:R`` whose radius is not a finite number >= 0, before anything is loaded."""
+    import math
+
+    kind, _, arg = region.partition(":")
+    if kind == "tube":
+        try:
+            radius = float(arg)
+        except ValueError:
+            fail(f"--region {region}: the tube radius R of tube:R must be a number, got {arg!r}")
+        if not (math.isfinite(radius) and radius >= 0):
+            fail(f"--region {region}: the tube radius R of tube:R must be a finite number >= 0, got {arg!r}")
 
 
 def register(app: typer.Typer) -> None:

@@ -67,6 +67,7 @@ from gymnasium import spaces
 from certify.arrays import NUMPY, ArrayNamespace
 from certify.envs.base import EnvModel, FamilyParams
 from certify.envs.episode import TaskEpisode
+from certify.errors import InvalidValueError
 from certify.tasks import BoxRegion, TaskFamily, wrap_angle
 
 STATE_LABELS = ("x", "y", "q1", "q2", "n")
@@ -101,14 +102,14 @@ class ReacherParams(FamilyParams):
 
     def __post_init__(self) -> None:
         if self.n_tasks > self.n_boxes:
-            raise ValueError(f"n_tasks={self.n_tasks} needs at least as many boxes (n_boxes={self.n_boxes})")
+            raise InvalidValueError(f"n_tasks={self.n_tasks} needs at least as many boxes (n_boxes={self.n_boxes})")
         if self.base_height <= self.link_radius:
-            raise ValueError("base_height must exceed link_radius (the shoulder would touch the floor)")
+            raise InvalidValueError("base_height must exceed link_radius (the shoulder would touch the floor)")
         reach = self.link1 + self.link2
         for x, y in ((self.source_x, self.n_boxes * self.box_height),
                      (self.target_x, self.n_tasks * self.box_height)):
             if math.hypot(x, y - self.base_height) >= reach:
-                raise ValueError(f"stack top ({x}, {y}) is out of the arm's reach {reach}")
+                raise InvalidValueError(f"stack top ({x}, {y}) is out of the arm's reach {reach}")
 
     # --- derived geometry ------------------------------------------------------------
     def start_xy(self, i: int) -> tuple[float, float]:
