@@ -318,10 +318,12 @@ def model_of(ts: TrajectorySet, env: str | None = None) -> EnvModel:
     from certify.envs import env_spec, make_model
 
     name, params = trajectory_env(ts, env)
+    model = make_model(name, **params)
     recorded = ts.meta.get("env")
     if env is not None and recorded and env_spec(env).name != env_spec(recorded).name:
-        raise MismatchError(f"--env {env}: the trajectories are of environment {recorded!r}")
-    model = make_model(name, **params)
+        dims = f", with states of dimension {ts.state_dim}; {name!r} has {model.state_dim}" \
+            if ts.state_dim != model.state_dim else ""
+        raise MismatchError(f"--env {env}: the trajectories are of environment {recorded!r}{dims}")
     if ts.state_dim != model.state_dim:
         raise MismatchError(f"the trajectories have states of dimension {ts.state_dim}, environment {name!r} has "
                             f"{model.state_dim}")

@@ -4,9 +4,14 @@
   step (trajectories laid end to end in task order), violations of condition 2
   (the transition's first state) and 3 (the first state of the later task) in red,
   dashed lines at task transitions, the training tasks shaded blue and the test
-  tasks green, the violation % in the title.
+  tasks green (each in the legend), the test tasks' violation % in the title (the
+  number the check's table and its --fail-over gate use) and the all-task one beside
+  it, each labelled. A log value axis when the values span more than
+  ``LOG_SPAN``: the structured certificate's levels x_i = 1/(1+i) would otherwise
+  squash the test tasks' values near 0.
 - ``plot_training_loss``: the loss per epoch over repeated trainings: the mean
-  line and the min-max band (runs that stopped earlier keep their final loss).
+  line and the min-max band (runs that stopped earlier keep their final loss); a
+  single run is one line.
 """
 
 from __future__ import annotations
@@ -18,6 +23,8 @@ from pathlib import Path
 import numpy as np
 
 FORMATS = ("png", "svg")
+LOG_SPAN = 5.0
+"""``plot_certificate_values`` uses a log value axis when max/min of the (all positive) values exceeds this."""
 
 
 def _pyplot():
@@ -49,7 +56,7 @@ def plot_certificate_values(result, stem: str | os.PathLike, per_task: int = 1, 
         result: a CheckResult.
         stem: output path without suffix (``stem.png``, ``stem.svg``).
         per_task: how many trajectories of each task to draw (episodes 0..per_task-1).
-        log_scale: log y axis (default: when the values span more than two decades).
+        log_scale: log y axis (default: when all values are positive and max/min exceeds ``LOG_SPAN``).
     Returns the files written.
     """
     plt = _pyplot()
@@ -79,26 +86,39 @@ def plot_certificate_values(result, stem: str | os.PathLike, per_task: int = 1, 
         bx.append(steps[b]), by.append(vals[b])
         x0 += n
         prev_task = i
+    shaded: set[str] = set()  # one legend entry per split, on its first span
     for a, b, split in spans:
-        ax.axvspan(a, b, color="tab:blue" if split == "train" else "tab:green", alpha=0.08, lw=0)
+        label = None if split in shaded else ("training tasks" if split == "train" else "test tasks")
+        shaded.add(split)
+        ax.axvspan(a, b, color="tab:blue" if split == "train" else "tab:green", alpha=0.08, lw=0, label=label)
     if xs:
         ax.scatter(np.concatenate(xs), np.concatenate(ys), s=4, color="tab:blue", label="C(s, i)")
         ax.scatter(np.concatenate(bx), np.concatenate(by), s=10, color="red", label="violation", zorder=3)
-    for b in boundaries:
-        ax.axvline(b, color="purple", ls="--", lw=0.8)
-    vals = result.values[np.isfinite(result.values) & (result.values > 0)]
-    if log_scale is None:
-        log_scale = vals.size > 0 and vals.max() / max(vals.min(), 1e-300) > 100
+    for k, b in enumerate(boundaries):
+        ax.axvline(b, color="purple", ls="--", lw=0.8, label="task transition" if k == 0 else None)
+    drawn = np.concatenate(ys) if ys else np.zeros(0)
+    drawn = drawn[np.isfinite(drawn)]
+    if log_scale is None:  # a log axis hides values <= 0, so only when every value is positive
+        log_scale = drawn.size > 0 and drawn.min() > 0 and drawn.max() / drawn.min() > LOG_SPAN
     if log_scale:
         ax.set_yscale("log")
     ax.set_xlabel("trajectory step (trajectories end to end, task order)")
-    ax.set_ylabel("certificate value C(s, i)")
-    ax.set_title(title or f"{result.certificate_kind}: {result.violation_pct:.2f} % violations "
-                          f"({result.n_violations} of {result.n_checks} checks)")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.set_ylabel("certificate value C(s, i)" + (" (log scale)" if log_scale else ""))
+    ax.set_title(title or _values_title(result))
+    ax.legend(loc="best", fontsize=8)
     files = _save(fig, stem, formats)
     plt.close(fig)
     return files
+
+
+def _values_title(result) -> str:
+    """The test tasks' violation % (the table's and --fail-over's number), then all tasks', each labelled."""
+    test = result.split_totals("test")
+    whole = f"all tasks {result.violation_pct:.2f} % ({result.n_violations} of {result.n_checks} checks)"
+    if not test["transitions"]:
+        return f"{result.certificate_kind}: violations, {whole}"
+    return (f"{result.certificate_kind}: violations, test tasks {test['violation_pct']:.2f} % "
+            f"({test['violations']} of {test['transitions']} checks); {whole}")
 
 
 def plot_training_loss(losses: Sequence[Sequence[float]], stem: str | os.PathLike, title: str | None = None,
@@ -116,8 +136,11 @@ def plot_training_loss(losses: Sequence[Sequence[float]], stem: str | os.PathLik
         if log_scale:
             lo, hi, mean = np.maximum(lo, floor), np.maximum(hi, floor), np.maximum(mean, floor)
             ax.set_yscale("log")
-        ax.fill_between(epochs, lo, hi, color="tab:blue", alpha=0.25, lw=0, label="min-max")
-        ax.plot(epochs, mean, color="tab:blue", label=f"mean of {len(runs)}")
+        if len(runs) > 1:  # one run has no spread: a band would be an empty legend entry
+            ax.fill_between(epochs, lo, hi, color="tab:blue", alpha=0.25, lw=0, label=f"min-max of {len(runs)} runs")
+            ax.plot(epochs, mean, color="tab:blue", label=f"mean of {len(runs)} runs")
+        else:
+            ax.plot(epochs, mean, color="tab:blue", label="loss (1 run)")
     ax.set_xlabel("epoch")
     ax.set_ylabel("training loss")
     ax.set_title(title or "certificate training loss")

@@ -4,7 +4,8 @@ Figure 2: violation % per agent on the test tasks, one bar per certificate
 (e.g. oracle-trained and RL-trained), each bar labelled with the test tasks passed
 out of those checked and the %, and a star on an agent that did not solve all of
 its training tasks (its certificate could not be trained on solving trajectories,
-or the agent failed the tasks it was trained on).
+or the agent failed the tasks it was trained on). A 0 % bar has no height: it is
+drawn as a thick line on the axis in its colour, so that it is seen to be there.
 """
 
 from __future__ import annotations
@@ -58,8 +59,11 @@ def figure_violations(scores: Sequence[AgentScore], out_stem: str | os.PathLike,
             if s is None:
                 continue
             x = a + (c - (len(certs) - 1) / 2) * width
-            ax.bar(x, s.violation_pct, width=width * 0.95, color=colors[c % len(colors)],
-                   label=None if labelled else cert)
+            color = colors[c % len(colors)]
+            ax.bar(x, s.violation_pct, width=width * 0.95, color=color, label=None if labelled else cert)
+            if s.violation_pct == 0:  # a bar of height 0 is invisible: mark where it stands
+                ax.plot([x - width * 0.45, x + width * 0.45], [0, 0], color=color, lw=4, solid_capstyle="butt",
+                        clip_on=False, zorder=3)
             labelled = True
             star = "*" if s.solved_all_training is False else ""
             ax.text(x, s.violation_pct + 1.0, f"{s.passed}/{s.tasks}{star}\n{s.violation_pct:.2f}%",

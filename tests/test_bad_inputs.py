@@ -236,7 +236,7 @@ NEEDLES = {
     "train-unsolved-mlp": "trajectories that solve their tasks",
     "train-unsolved-convex": "trajectories that solve their tasks",
     "train-output-under-a-file": "-o ",
-    "train-env-fetch-no-robotics": "--env fetch: the trajectories are of environment 'parking'",
+    "train-env-fetch-no-robotics": "pip install 'certify[robotics]'",
     "train-env-other": "--env reacher: the trajectories are of environment 'parking'",
     "plan-set-not-a-number": "--set max_iter=abc: max_iter takes an integer",
     "plan-set-negative": "--set max_iter=-5",

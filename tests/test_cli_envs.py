@@ -92,7 +92,8 @@ def test_check_scripted_agents_against_the_plan_certificate(pipeline, tmp_path):
     for name in (pipeline.case.baseline, "random"):
         out = tmp_path / name
         assert main(["check", "--agent", f"scripted:{name}", "--env", pipeline.env, "--certificate",
-                     str(pipeline.cert), "--tasks", pipeline.case.check_tasks, "-o", str(out), "--quiet"]) == 0
+                     str(pipeline.cert), "--tasks", pipeline.case.check_tasks, "--episodes", "1", "-o", str(out),
+                     "--quiet"]) == 0
         r = report(out)
         assert r["agent_description"]["kind"] == "scripted" and r["agent_description"]["name"] == name
         assert [t["split"] for t in r["tasks"]] == ["train"] * 4 + ["test"] * 2

@@ -147,6 +147,8 @@ def test_the_library_imports_neither_rich_nor_typer_nor_the_cli():
 def test_no_command_module_imports_another():
     """certify.cli's command modules import only certify.cli.common of the CLI: no cycles among them."""
     for path in sorted((ROOT / "certify" / "cli").glob("*.py")):
+        if path.name == "__main__.py":  # ``python -m certify.cli``: runs the package's app, defines no command
+            continue
         tree = ast.parse(path.read_text())
         found = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
         found |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}

@@ -20,6 +20,7 @@ from certify.cli.common import (
     given,
     in_range,
     output_folder,
+    say_chosen,
     show_warnings,
     tasks_option,
     zoo_agent,
@@ -89,7 +90,7 @@ def check_command(
         fail(f"--format: unknown format {fmt!r}; choose one of: {', '.join(sorted(WRITERS))}")
     if agent is not None or folder is not None:
         spec = agent or zoo_agent(folder, algo, env, exp_id, load_best, load_checkpoint, load_last_checkpoint)
-        art, title = _check_agent(spec, agent_env(env, [spec]), certificate, output, tasks, episodes, seed,
+        art, title = _check_agent(spec, *agent_env(env, [spec]), certificate, output, tasks, episodes, seed,
                                   trust_agent, stochastic, threshold, fmt, quiet, absorbing, feed, fail_over, algo)
     else:
         ignored = given(ctx, "env", "episodes", "seed", "trust_agent", "stochastic", "algo", "exp_id", "load_best",
@@ -139,8 +140,8 @@ def _selected(ts, path: Path, tasks: str | None):
     return ts.select(sel)
 
 
-def _check_agent(spec, env, certificate, output, tasks, episodes, seed, trust, stochastic, threshold, fmt, quiet,
-                 absorbing=False, feed=None, fail_over=None, algo=None):
+def _check_agent(spec, env, env_note, certificate, output, tasks, episodes, seed, trust, stochastic, threshold, fmt,
+                 quiet, absorbing=False, feed=None, fail_over=None, algo=None):
     """Roll the agent out and check it (one agent, one certificate: files directly under ``output``)."""
     from certify.envs import make_model
     from certify.evaluation import OracleCertificateConfig, check_agent, check_feed, load_agents, resolve_certificates
@@ -155,6 +156,7 @@ def _check_agent(spec, env, certificate, output, tasks, episodes, seed, trust, s
              f"{OracleCertificateConfig().network.upper()}")
     output_folder(output)
     (loaded,) = load_agents([spec], model, trust, stochastic, algo=algo)
+    say_chosen(env_note)
     show_warnings([loaded])
     cb = callbacks(quiet)
     (bundle,) = resolve_certificates(model, [certificate] if certificate else [], cb["notify"])

@@ -95,7 +95,7 @@ def feed_choice(value: str | None) -> str | None:
     from certify.certificates.networks import FEEDS
 
     if value is not None and value not in FEEDS:
-        raise typer.BadParameter(f"{value!r} is not an LSTM feeding; choose one of: {', '.join(FEEDS)}")
+        raise typer.BadParameter(f"unknown LSTM feed {value!r}; choose one of: {', '.join(FEEDS)}")
     return value
 
 
@@ -233,19 +233,29 @@ def zoo_agent(folder: Path | None, algo: str | None, env: str | None, exp_id: in
                                load_checkpoint=load_checkpoint, load_last_checkpoint=load_last_checkpoint))
 
 
-def agent_env(env: str | None, specs: Sequence[str]) -> str:
-    """``--env``, or when omitted the environment the agent zips are for (``certify.agents.infer``), said on stderr.
+def agent_env(env: str | None, specs: Sequence[str]) -> tuple[str, str | None]:
+    """``--env``, or when omitted the environment the agent zips are for (``certify.agents.infer``).
 
-    Agents that are not zips tell no environment: the default is ``DEFAULT_ENV``.
+    Returns (env, note): the note says which env was inferred and why, for ``say_chosen`` once the
+    agents have loaded (a zip that does not load gets its own one-line error, not the note too).
+    Agents that are not zips tell no environment: the default is ``DEFAULT_ENV``; so is it for a
+    zip whose environment cannot be told (unreadable, or fitting no registered environment, or
+    several): loading it on ``DEFAULT_ENV`` then says what is wrong, showing both pairs of spaces.
     """
+    from certify.agents.errors import AgentLoadError
     from certify.agents.infer import infer_env
 
     if env is not None:
-        return env
+        return env, None
     zips = [s for s in specs if str(s).lower().endswith(".zip") and Path(s).is_file()]
-    if not zips:
-        return DEFAULT_ENV
-    found = {s: infer_env(s) for s in zips}
+    found = {}
+    for s in zips:
+        try:
+            found[s] = infer_env(s)
+        except AgentLoadError:  # EnvInferenceError too: the load on the default env names the problem
+            continue
+    if not found:
+        return DEFAULT_ENV, None
     names = sorted({f.env for f in found.values()})
     if len(names) > 1:
         which = ", ".join(f"{Path(s).name}: {f.env}" for s, f in found.items())
@@ -253,5 +263,10 @@ def agent_env(env: str | None, specs: Sequence[str]) -> str:
     how = "; ".join(f"{Path(s).name}: " + (f"its rl-zoo run records {f.detail}" if f.source == "rl-zoo"
                                            else "its observation and action spaces fit")
                     for s, f in found.items())
-    err_console.print(f"certify: --env {names[0]} (inferred: {how})", highlight=False, markup=False, soft_wrap=True)
-    return names[0]
+    return names[0], f"certify: --env {names[0]} (inferred: {how})"
+
+
+def say_chosen(note: str | None) -> None:
+    """Print ``agent_env``'s note (one line on stderr), if there is one."""
+    if note:
+        err_console.print(note, highlight=False, markup=False, soft_wrap=True)

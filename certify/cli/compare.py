@@ -14,6 +14,7 @@ from certify.cli.common import (
     fail,
     in_range,
     output_folder,
+    say_chosen,
     show_warnings,
     tasks_option,
     zoo_agent,
@@ -56,11 +57,12 @@ def compare_command(
     specs = [*agent, *([zoo] if zoo else [])]
     if not specs:
         fail("give at least one --agent (or -f/--folder LOGS --algo ALGO)")
-    env = agent_env(env, specs)
+    env, env_note = agent_env(env, specs)
     model = make_model(env)
     indices = tasks_option(model, tasks)
     output_folder(output)
     agents = load_agents(specs, model, trust_agent, stochastic, algo=algo if zoo is None else None)
+    say_chosen(env_note)
     show_warnings(agents)
     cb = callbacks(quiet)
     certs = resolve_certificates(model, certificate, cb["notify"])

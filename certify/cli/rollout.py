@@ -14,6 +14,7 @@ from certify.cli.common import (
     fail,
     output_file,
     progress_bar,
+    say_chosen,
     show_warnings,
     tasks_option,
     zoo_agent,
@@ -83,7 +84,7 @@ def rollout_command(
     agent = agent or zoo_agent(folder, algo, env, exp_id, load_best, load_checkpoint, load_last_checkpoint)
     if agent is not None and policy is not None:
         fail("give either --agent or --policy, not both")
-    env = agent_env(env, [agent] if agent is not None else [])
+    env, env_note = agent_env(env, [agent] if agent is not None else [])
     model = make_model(env)
     family = model.family()
     indices = tasks_option(model, tasks)
@@ -93,6 +94,7 @@ def rollout_command(
         from certify.agents import load_agent
 
         loaded = load_agent(agent, model, trust=trust_agent, deterministic=not stochastic, algo=algo)
+        say_chosen(env_note)
         show_warnings([loaded])
         with progress_bar(f"rollout {loaded.name}", total, not quiet) as progress:
             ts = loaded.rollout(model, indices, episodes=episodes, seed=seed, progress=progress)
