@@ -106,3 +106,79 @@ def test_fail_over_without_test_tasks_is_refused(tmp_path, cert_path, capsys):
     assert code == 2
     assert "--fail-over gates on the test tasks" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()  # refused before the rollout
+
+
+# --- issue 13: options the check ignored or accepted without sense -----------------------------------------------
+@pytest.fixture(scope="module")
+def follower_file(tmp_path_factory, follower_set):
+    path = tmp_path_factory.mktemp("sets") / "follower.npz"
+    follower_set.save(path)  # 2 episodes of tasks 0..7
+    return path
+
+
+@pytest.mark.parametrize("value,needle", [("nan", "nan is not a finite number"), ("-5", "-5 is below 0"),
+                                          ("inf", "inf is not a finite number"), ("101", "101 is above 100")])
+def test_fail_over_must_be_a_percentage(tmp_path, capsys, cert_path, follower_file, value, needle):
+    """--fail-over nan turned the gate off (exit 0); -5 always failed: both are refused at parse time."""
+    code = main(["check", "--trajectories", str(follower_file), "--certificate", str(cert_path), "--fail-over",
+                 value, "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and f"'--fail-over': {needle}" in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_check_trajectories_tasks_selects_those_tasks(tmp_path, cert_path, follower_file):
+    out = tmp_path / "res"
+    assert main(["check", "--trajectories", str(follower_file), "--certificate", str(cert_path), "--tasks", "5-6",
+                 "-o", str(out), "-q"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert [t["index"] for t in report["tasks"]] == [5, 6] and report["summary"]["trajectories"] == 4
+
+
+def test_an_empty_trajectory_set_is_refused(tmp_path, capsys, cert_path, follower_set):
+    """It passed with exit 0, "100 % of trajectories without violation" and a matplotlib warning."""
+    empty = tmp_path / "empty.npz"
+    follower_set.select([]).save(empty)
+    assert main(["check", "--trajectories", str(empty), "--certificate", str(cert_path), "-o",
+                 str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "holds no trajectory" in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_feed_with_an_mlp_certificate_is_refused(tmp_path, capsys, cert_path, follower_file):
+    """--feed applies to LSTM certificates only; with an MLP it was silently ignored."""
+    for argv in (["check", "--trajectories", str(follower_file), "--certificate", str(cert_path)],
+                 ["check", "--agent", "scripted:random", "--certificate", str(cert_path), "--tasks", "0-6"],
+                 ["check", "--agent", "scripted:random", "--tasks", "0-6"]):  # the default certificate is an MLP
+        assert main([*argv, "--feed", "single", "-o", str(tmp_path / "out")]) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert "--feed single: the feeding applies to LSTM certificates" in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_agent_options_with_trajectories_are_refused(tmp_path, capsys, cert_path, follower_file):
+    assert main(["check", "--trajectories", str(follower_file), "--certificate", str(cert_path), "--episodes", "5",
+                 "--seed", "3", "-o", str(tmp_path / "out")]) == 2
+    assert "--episodes, --seed: only with --agent" in capsys.readouterr().err
+
+
+def test_check_and_compare_default_to_two_episodes_per_task(tmp_path, cert_path):
+    out = tmp_path / "res"
+    assert main(["check", "--agent", "scripted:path-follower", "--certificate", str(cert_path), "--tasks", "5",
+                 "-o", str(out), "-q"]) == 0
+    assert TrajectorySet.load(out / "trajectories.npz").task_index.tolist() == [5, 5]
+    assert main(["compare", "--agent", "scripted:path-follower", "--certificate", str(cert_path), "--tasks", "5",
+                 "-o", str(tmp_path / "cmp"), "-q"]) == 0
+    ts = TrajectorySet.load(tmp_path / "cmp" / "agents" / "path-follower" / "trajectories.npz")
+    assert ts.task_index.tolist() == [5, 5]
+
+
+def test_a_task_range_beyond_the_maximum_is_refused_before_work(tmp_path, capsys, cert_path):
+    """--tasks 0-100000 ran for hours with no output; task indices stop at certify.evaluation.MAX_TASK_INDEX."""
+    from certify.evaluation import MAX_TASK_INDEX
+
+    assert main(["check", "--agent", "scripted:random", "--certificate", str(cert_path), "--tasks", "0-100000",
+                 "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"beyond task {MAX_TASK_INDEX}" in err and err.startswith("certify: error: --tasks"), err

@@ -98,3 +98,43 @@ def test_convex_train_check_and_verify(tmp_path, parking, follower_set, capsys):
     conflicts = json.loads((tmp_path / "no.json.conflicts.json").read_text())
     assert not conflicts["feasible"] and all(8 <= c["step"] <= 11 for c in conflicts["conflicts"])
     assert not (tmp_path / "no.json").exists()
+
+
+def test_verify_with_another_envs_certificate_names_the_mismatch(files, capsys):
+    """A Car-Parking certificate verified on --env reacher was a TypeError about Reacher parameters."""
+    rc = main(["verify", "--certificate", str(files / "cert.pt"), "--trajectories", str(files / "one.npz"),
+               "--region", "tube:0.01", "--env", "reacher", "-o", str(files / "bad")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "--env reacher: the certificate" in err and "'parking'" in err, err
+    assert len(err.splitlines()) == 1 and not (files / "bad").exists()
+
+
+def test_verify_with_another_envs_trajectories_names_the_env(files, tmp_path, capsys):
+    """It gave a misleading region-dimension message where check names the env mismatch."""
+    import certify
+    from certify.policies import RandomPolicy
+    from certify.simulator_rollout import rollout_any
+
+    reacher = certify.make_model("reacher")
+    path = tmp_path / "reacher.npz"
+    rollout_any(reacher, RandomPolicy(reacher.action_dim, 0), [0], seed=0).save(path)
+    rc = main(["verify", "--certificate", str(files / "cert.pt"), "--trajectories", str(path), "--region",
+               "tube:0.01", "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "are of environment 'reacher', the certificate of 'parking'" in err, err
+
+
+@pytest.mark.parametrize("radius", ["-1", "nan", "inf", "abc"])
+def test_tube_radius_must_be_a_finite_non_negative_number(files, capsys, radius):
+    rc = main(["verify", "--certificate", str(files / "cert.pt"), "--trajectories", str(files / "one.npz"),
+               "--region", f"tube:{radius}", "-o", str(files / "bad")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and f"--region tube:{radius}: the tube radius" in err and len(err.splitlines()) == 1, err
+
+
+def test_verify_has_quiet(files, capsys):
+    out = files / "quiet"
+    rc = main(["verify", "--certificate", str(files / "cert.pt"), "--trajectories", str(files / "one.npz"),
+               "--region", "tube:0.01", "--timeout", "2", "--tasks", "0", "-q", "-o", str(out)])
+    captured = capsys.readouterr()
+    assert rc == 0 and "verifying" not in captured.out and captured.err == ""

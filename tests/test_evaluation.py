@@ -169,3 +169,74 @@ def test_the_suite_never_writes_into_the_users_cache():
     home_cache = Path(os.path.expanduser("~")) / ".cache" / "certify"
     assert cache_root().resolve() != home_cache.resolve()
     assert cache_root().resolve() == Path(os.environ["CERTIFY_TEST_CACHE"]).resolve()
+
+
+# --- issue 13: inputs, task ranges, writability, sets that cannot be checked ------------------------------------
+def test_agent_inputs_take_every_file_the_agent_was_read_from(tmp_path):
+    """The vecnormalize statistics' sha256 belongs in provenance.inputs beside the zip's."""
+    from certify.agents.base import PolicyAgent
+    from certify.evaluation import _agent_inputs
+
+    zip_path, vec = tmp_path / "ppo.zip", tmp_path / "vecnormalize.pkl"
+    zip_path.write_bytes(b"zip")
+    vec.write_bytes(b"stats")
+    agent = PolicyAgent(name="ppo", spec=str(zip_path), kind="sb3", policy=lambda obs: obs,
+                        files={"agent": zip_path, "vecnormalize": vec})
+    cert = tmp_path / "cert.pt"
+    assert _agent_inputs(agent, cert) == {"certificate": cert, "agent": zip_path, "vecnormalize": vec}
+
+
+def test_task_ranges_stop_at_the_maximum(parking):
+    from certify.evaluation import MAX_TASK_INDEX, TaskRangeError, task_indices
+
+    assert task_indices(parking, f"0-{MAX_TASK_INDEX}")[-1] == MAX_TASK_INDEX
+    for bad in (f"0-{MAX_TASK_INDEX + 1}", "0-100000", [5, 100000]):
+        with pytest.raises(TaskRangeError, match=f"beyond task {MAX_TASK_INDEX}"):
+            task_indices(parking, bad)
+    with pytest.raises(TaskRangeError):
+        task_indices(parking, "")
+
+
+def test_ensure_writable_names_the_users_path_and_creates_nothing(tmp_path):
+    from certify.errors import OutputPathError
+    from certify.files import ensure_writable
+
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert ensure_writable(tmp_path / "a" / "b", "-o", folder=True) == tmp_path / "a" / "b"
+    assert ensure_writable(tmp_path / "new" / "x.npz", "-o") == tmp_path / "new" / "x.npz"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]  # nothing created, no probe left
+    with pytest.raises(OutputPathError, match=f"^-o {blocker / 'out'}: {blocker} is a file, not a folder$"):
+        ensure_writable(blocker / "out", "-o", folder=True)
+    with pytest.raises(OutputPathError, match="a file is there, not a folder"):
+        ensure_writable(blocker, "-o", folder=True)
+    with pytest.raises(OutputPathError, match="a folder is there, not a file"):
+        ensure_writable(tmp_path, "-o")
+
+
+def test_evaluate_agents_checks_its_folder_before_any_rollout(tmp_path, parking):
+    from certify.errors import OutputPathError
+    from certify.evaluation import evaluate_agents
+
+    class Never:
+        name = "never"
+
+        def rollout(self, *args, **kwargs):
+            raise AssertionError("rolled out")
+
+    (tmp_path / "file").write_text("")
+    with pytest.raises(OutputPathError):
+        evaluate_agents([Never()], parking, [], [5], 1, 0, tmp_path / "file" / "out")
+
+
+def test_check_trajectories_refuses_what_it_cannot_check(tmp_path, follower_set, cert_path):
+    from certify.certificates import load_certificate
+    from certify.errors import CertifyError, TrajectoryFileError
+    from certify.evaluation import check_trajectories
+
+    cert = load_certificate(cert_path)
+    with pytest.raises(TrajectoryFileError, match="holds no trajectory"):
+        check_trajectories(follower_set.select([]), cert, tmp_path / "a")
+    with pytest.raises(CertifyError, match="--feed single: the feeding applies to LSTM certificates"):
+        check_trajectories(follower_set, cert, tmp_path / "b", feed="single")
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

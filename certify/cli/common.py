@@ -218,7 +218,7 @@ def zoo_agent(folder: Path | None, algo: str | None, env: str | None, exp_id: in
                                        ("--load-checkpoint", load_checkpoint is not None),
                                        ("--load-last-checkpoint", load_last_checkpoint)) if on]
         if given:
-            fail(f"{', '.join(given)} apply to an rl-zoo log folder: give -f/--folder LOGS --algo ALGO")
+            fail(f"{', '.join(given)}: only with an rl-zoo log folder (-f/--folder LOGS --algo ALGO)")
         return None
     if algo is None:
         fail("-f/--folder needs --algo (the rl-zoo algorithm folder, e.g. --algo ppo)")

@@ -83,6 +83,8 @@ def train_command(
     feed: str | None = typer.Option(None, "--feed", callback=feed_choice,
                                     help="--model lstm: feeding, single (each trajectory alone; the default) or "
                                          "concatenated"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output (every command takes it; training "
+                               "shows none)"),
 ) -> None:
     """Train a certificate (Definition 3.2) and print epochs, final loss, training violations and time."""
     import numpy as np
