@@ -12,6 +12,12 @@ import typer
 from rich.table import Table
 
 from certify.cli.common import (
+    ZOO_ALGO,
+    ZOO_EXP_ID,
+    ZOO_FOLDER,
+    ZOO_LOAD_BEST,
+    ZOO_LOAD_CHECKPOINT,
+    ZOO_LOAD_LAST_CHECKPOINT,
     agent_env,
     callbacks,
     console,
@@ -44,16 +50,12 @@ def check_command(
     trajectories: Path | None = typer.Option(None, "--trajectories", help="trajectory set (.npz) to check"),
     agent: str | None = typer.Option(None, "--agent", help="agent to roll out and check: SB3 .zip, "
                                      "module:function, path.py:function, oracle:casadi|ompl, scripted:NAME"),
-    folder: Path | None = typer.Option(None, "-f", "--folder", help="rl-zoo log folder: the agent is the run's zip "
-                                       "(with --algo, --env, --exp-id, --load-best, ...), as rl-zoo's enjoy"),
-    algo: str | None = typer.Option(None, "--algo", help="rl-zoo algorithm folder with -f; else the zip's SB3 "
-                                    "algorithm, if certify cannot tell"),
-    exp_id: int = typer.Option(0, "--exp-id", help="with -f: the run ENV_N (0: the latest)"),
-    load_best: bool = typer.Option(False, "--load-best", help="with -f: the run's best_model.zip"),
-    load_checkpoint: int | None = typer.Option(None, "--load-checkpoint", min=0,
-                                               help="with -f: the checkpoint rl_model_N_steps.zip"),
-    load_last_checkpoint: bool = typer.Option(False, "--load-last-checkpoint",
-                                              help="with -f: the checkpoint with the most steps"),
+    folder: Path | None = ZOO_FOLDER,
+    algo: str | None = ZOO_ALGO,
+    exp_id: int = ZOO_EXP_ID,
+    load_best: bool = ZOO_LOAD_BEST,
+    load_checkpoint: int | None = ZOO_LOAD_CHECKPOINT,
+    load_last_checkpoint: bool = ZOO_LOAD_LAST_CHECKPOINT,
     env: str | None = typer.Option(None, "--env", help="environment of the agent (default: the one an agent zip "
                                    "is for, else parking)"),
     certificate: Path | None = typer.Option(None, "--certificate",

@@ -202,6 +202,19 @@ def _progress_lines(label: str, total: int) -> Callable[[int], None]:
     return update
 
 
+# rl-zoo's spelling of an agent (check, compare, rollout): typer reads these defaults as each command's options
+ZOO_FOLDER: Any = typer.Option(None, "-f", "--folder", help="rl-zoo log folder: the agent is the run's zip (with "
+                               "--algo, --env, --exp-id, --load-best, ...), as rl-zoo's enjoy finds it")
+ZOO_ALGO: Any = typer.Option(None, "--algo", help="with -f: the rl-zoo algorithm folder (ppo, sac, ...); else the "
+                             "SB3 algorithm of an agent zip, if certify cannot tell")
+ZOO_EXP_ID: Any = typer.Option(0, "--exp-id", help="with -f: the run ENV_N (0: the latest)")
+ZOO_LOAD_BEST: Any = typer.Option(False, "--load-best", help="with -f: the run's best_model.zip")
+ZOO_LOAD_CHECKPOINT: Any = typer.Option(None, "--load-checkpoint", min=0,
+                                        help="with -f: the checkpoint rl_model_N_steps.zip")
+ZOO_LOAD_LAST_CHECKPOINT: Any = typer.Option(False, "--load-last-checkpoint",
+                                             help="with -f: the checkpoint with the most steps")
+
+
 def zoo_agent(folder: Path | None, algo: str | None, env: str | None, exp_id: int, load_best: bool,
               load_checkpoint: int | None, load_last_checkpoint: bool) -> str | None:
     """The agent zip of rl-zoo's spelling ``-f LOGS --algo ALGO [--env ENV] [--exp-id N] [--load-best] ...``.

@@ -7,6 +7,12 @@ from pathlib import Path
 import typer
 
 from certify.cli.common import (
+    ZOO_ALGO,
+    ZOO_EXP_ID,
+    ZOO_FOLDER,
+    ZOO_LOAD_BEST,
+    ZOO_LOAD_CHECKPOINT,
+    ZOO_LOAD_LAST_CHECKPOINT,
     agent_env,
     callbacks,
     comparison_table,
@@ -23,16 +29,12 @@ from certify.cli.common import (
 
 def compare_command(
     agent: list[str] = typer.Option([], "--agent", help="agent (repeat): SB3 .zip, module:function, oracle:casadi"),
-    folder: Path | None = typer.Option(None, "-f", "--folder", help="rl-zoo log folder: one more agent, the run's "
-                                       "zip (with --algo, --env, --exp-id, --load-best, ...), as rl-zoo's enjoy"),
-    algo: str | None = typer.Option(None, "--algo", help="rl-zoo algorithm folder with -f; else the zips' SB3 "
-                                    "algorithm, if certify cannot tell"),
-    exp_id: int = typer.Option(0, "--exp-id", help="with -f: the run ENV_N (0: the latest)"),
-    load_best: bool = typer.Option(False, "--load-best", help="with -f: the run's best_model.zip"),
-    load_checkpoint: int | None = typer.Option(None, "--load-checkpoint", min=0,
-                                               help="with -f: the checkpoint rl_model_N_steps.zip"),
-    load_last_checkpoint: bool = typer.Option(False, "--load-last-checkpoint",
-                                              help="with -f: the checkpoint with the most steps"),
+    folder: Path | None = ZOO_FOLDER,
+    algo: str | None = ZOO_ALGO,
+    exp_id: int = ZOO_EXP_ID,
+    load_best: bool = ZOO_LOAD_BEST,
+    load_checkpoint: int | None = ZOO_LOAD_CHECKPOINT,
+    load_last_checkpoint: bool = ZOO_LOAD_LAST_CHECKPOINT,
     env: str | None = typer.Option(None, "--env", help="environment name (default: the one the agent zips are "
                                    "for, else parking)"),
     certificate: list[Path] = typer.Option([], "--certificate", help="certificate file(s); default: the env's"),

@@ -9,6 +9,12 @@ import typer
 from rich.table import Table
 
 from certify.cli.common import (
+    ZOO_ALGO,
+    ZOO_EXP_ID,
+    ZOO_FOLDER,
+    ZOO_LOAD_BEST,
+    ZOO_LOAD_CHECKPOINT,
+    ZOO_LOAD_LAST_CHECKPOINT,
     agent_env,
     console,
     fail,
@@ -53,20 +59,16 @@ def rollout_command(
     agent: str | None = typer.Option(
         None, "--agent", help="agent: an SB3 .zip, module:function, path.py:function, oracle:casadi|ompl, "
                               "scripted:NAME"),
-    folder: Path | None = typer.Option(None, "-f", "--folder", help="rl-zoo log folder: the agent is the run's zip "
-                                       "(with --algo, --env, --exp-id, --load-best, ...), as rl-zoo's enjoy"),
-    exp_id: int = typer.Option(0, "--exp-id", help="with -f: the run ENV_N (0: the latest)"),
-    load_best: bool = typer.Option(False, "--load-best", help="with -f: the run's best_model.zip"),
-    load_checkpoint: int | None = typer.Option(None, "--load-checkpoint", min=0,
-                                               help="with -f: the checkpoint rl_model_N_steps.zip"),
-    load_last_checkpoint: bool = typer.Option(False, "--load-last-checkpoint",
-                                              help="with -f: the checkpoint with the most steps"),
+    folder: Path | None = ZOO_FOLDER,
+    exp_id: int = ZOO_EXP_ID,
+    load_best: bool = ZOO_LOAD_BEST,
+    load_checkpoint: int | None = ZOO_LOAD_CHECKPOINT,
+    load_last_checkpoint: bool = ZOO_LOAD_LAST_CHECKPOINT,
     policy: str | None = typer.Option(None, "--policy", help=f"scripted policy instead of an agent: the env's "
                                       f"baseline (the default; {_baselines()}) or random"),
     trust_agent: bool = typer.Option(False, "--trust-agent",
                                      help="load the SB3 zip with plain SB3 loading (runs its pickled code)"),
-    algo: str | None = typer.Option(None, "--algo", help="rl-zoo algorithm folder with -f; else the SB3 algorithm "
-                                    "of the zip, if certify cannot tell"),
+    algo: str | None = ZOO_ALGO,
     stochastic: bool = typer.Option(False, "--stochastic", help="sample the agent's actions (default: deterministic)"),
     tasks: str = typer.Option("0-19", "--tasks", help="task indices, e.g. 5-19 or 0,2,4"),
     episodes: int = typer.Option(1, "--episodes", min=1, help="episodes per task"),
