@@ -182,7 +182,7 @@ def compile_network(network: nn.Module | Iterable[nn.Module]) -> list[Op]:
         if converter is None:
             supported = ", ".join(sorted(t.__name__ for t in LAYER_CONVERTERS))
             raise UnsupportedError(f"bound propagation does not support the layer {type(layer).__name__}; "
-                            f"supported: {supported}")
+                                   f"supported: {supported}")
         ops.extend(converter(layer))
     return _merge_affine(ops)
 

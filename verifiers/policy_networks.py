@@ -94,7 +94,7 @@ def _actor_layers(sb3: Any) -> list[nn.Module]:
     if isinstance(sb3, ActorCriticPolicy):
         if type(sb3.action_dist).__name__ != "DiagGaussianDistribution" or sb3.squash_output:
             raise UnsupportedError(f"only Gaussian, unsquashed actor-critic policies are supported, got "
-                            f"{type(sb3.action_dist).__name__}")
+                                   f"{type(sb3.action_dist).__name__}")
         return [*sb3.mlp_extractor.policy_net, sb3.action_net]
     actor = getattr(sb3, "actor", None)
     if actor is not None and hasattr(actor, "latent_pi"):  # SAC
@@ -109,7 +109,7 @@ def sb3_state_policy(policy: Any, model: Any) -> nn.Sequential:
     policy = getattr(policy, "policy", policy) if not hasattr(policy, "predict") else policy
     if getattr(policy, "observes_time", False):
         raise InvalidValueError("this agent observes the elapsed time: its action is not a function of the state, "
-                         "so region verification cannot bound it")
+                                "so region verification cannot bound it")
     sb3 = _sb3_module(policy)
     layers: list[nn.Module] = []
     transform = getattr(policy, "transform", None)

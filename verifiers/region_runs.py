@@ -95,7 +95,7 @@ def _tube(arg: str, tasks: Sequence[int], family: Any, trajectories: Any, has_ag
 def _start(arg: str, tasks: Sequence[int], family: Any, trajectories: Any, has_agent: bool) -> list[Region]:
     if not has_agent:
         raise InvalidValueError("start regions need an agent (--agent): a trajectory's fixed action does not cover "
-                         "a start set")
+                                "a start set")
     out = []
     for i in tasks:
         init = family.task(int(i)).init

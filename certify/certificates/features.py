@@ -78,7 +78,7 @@ class FeatureMap:
         states = np.asarray(states)
         if states.ndim != 2 or states.shape[1] != self.state_dim:
             raise InvalidValueError(f"the certificate expects states of dimension {self.state_dim}, "
-                             f"got an array of shape {states.shape}")
+                                    f"got an array of shape {states.shape}")
         raw = raw_features(states, task_of_state, family, self.use_relative, self.use_index)
         if np.may_share_memory(raw, states):
             raw = raw - np.asarray(self.mean)  # never modify the caller's states
