@@ -124,7 +124,8 @@ RECIPES: tuple[Recipe, ...] = (
            "PPO ReLU 256x256, x clipped to the training range (the demo recipe, a third of its budget)",
            observation="clip-x", n_envs=8, policy_kwargs=_RELU256, algo_kwargs=_PPO),
     Recipe("parking", "ppo-time", "PPO", 200_000, "time-feature",
-           "PPO ReLU 256x256 on scaled observation + elapsed time t/100 (the demo 'time' recipe, a third of its budget)",
+           "PPO ReLU 256x256 on scaled observation + elapsed time t/100 "
+           "(the demo 'time' recipe, a third of its budget)",
            observation="time", n_envs=8, policy_kwargs=_RELU256, algo_kwargs=_PPO),
     Recipe("parking", "ppo-tanh64", "PPO", 100_000, "undertrained",
            "PPO with SB3's default 64x64 tanh net (stops beside the goal: times out)",
@@ -143,7 +144,7 @@ RECIPES: tuple[Recipe, ...] = (
            observation="scaled", n_envs=4, policy_kwargs=_SMALL, algo_kwargs=_OFF),
     Recipe("parking", "tqc", "TQC", 10_000, "trained", "TQC (sb3-contrib) 64x64, 4 envs",
            observation="scaled", n_envs=4, policy_kwargs=_SMALL, algo_kwargs=_OFF),
-    Recipe("parking", "crossq", "CrossQ", 10_000, "trained", "CrossQ (sb3-contrib) SB3-contrib defaults but 64x64 actor",
+    Recipe("parking", "crossq", "CrossQ", 10_000, "trained", "CrossQ (sb3-contrib) defaults but 64x64 actor",
            observation="scaled", n_envs=4, policy_kwargs={"net_arch": {"pi": [64, 64], "qf": [256, 256]}},
            algo_kwargs=_OFF),
 
@@ -512,7 +513,8 @@ def evaluate_env(env: str, out: Path, rows: Sequence[TrainedAgent], shipped: boo
     evals = []
     for r in rows:
         path = out / r.path
-        e = Evaluation(r.name, "zoo", r.algorithm, r.steps, r.seconds, stock_load=stock_load(r.algorithm, path, env == "fetch"))
+        e = Evaluation(r.name, "zoo", r.algorithm, r.steps, r.seconds,
+                       stock_load=stock_load(r.algorithm, path, env == "fetch"))
         evals.append(evaluate_agent(str(path), model, e))
     for name in scripted_names(env):
         evals.append(evaluate_agent(f"scripted:{name}", model, Evaluation(name, "scripted", "-", None, None)))

@@ -82,9 +82,9 @@ import certify
 from certify.certificates import train_certificate
 from certify.envs import env_names
 from certify.envs.base import EnvModel
-from certify.simulator_rollout import rollout_any
 from certify.envs.spec import MissingExtraError, env_spec, load
 from certify.policies import scripted_policy
+from certify.simulator_rollout import rollout_any
 from certify.tasks import TaskFamily
 from certify.trajectories import Trajectory, TrajectorySet
 from planners.arm import execute

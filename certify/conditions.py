@@ -89,6 +89,7 @@ from typing import Any
 
 import numpy as np
 
+from certify.errors import InvalidValueError
 from certify.trajectories import TrajectorySet
 
 DELTA = 1e-6
@@ -163,7 +164,7 @@ class MarginRule:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.fraction) and 0.0 < self.fraction <= 4.0):
-            raise ValueError(f"margin fraction must lie in (0, 4], got {self.fraction}")
+            raise InvalidValueError(f"margin fraction must lie in (0, 4], got {self.fraction}")
 
     @property
     def sound(self) -> bool:
@@ -184,7 +185,7 @@ class MarginRule:
         """epsV_i = fraction / N_i."""
         horizon = np.asarray(horizon, dtype=np.float64)
         if np.any(horizon <= 0):
-            raise ValueError("task horizons must be positive to derive a margin")
+            raise InvalidValueError("task horizons must be positive to derive a margin")
         return self.fraction / horizon
 
     def eps(self, i, horizon) -> np.ndarray | float:

@@ -91,6 +91,7 @@ from certify.conditions import (
     sound_margins,
     violated,
 )
+from certify.errors import InvalidValueError
 from certify.tasks import TaskFamily
 from certify.trajectories import TrajectorySet
 
@@ -430,7 +431,7 @@ def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFa
     """
     family = family or cert.family
     if not 0.0 <= threshold <= 100.0:
-        raise ValueError(f"threshold must be a percentage in [0, 100], got {threshold}")
+        raise InvalidValueError(f"threshold must be a percentage in [0, 100], got {threshold}")
     cert.check_input(ts)
     predicate = unsafe if unsafe is not None else getattr(cert, "unsafe_set", None)
     unsafe_mask = np.zeros(ts.states.shape[0], dtype=bool)

@@ -46,6 +46,7 @@ from certify.conditions import (
     default_slack,
     violated,
 )
+from certify.errors import InvalidValueError
 from certify.options import from_kwargs
 from certify.tasks import TaskFamily
 from certify.trajectories import TrajectorySet
@@ -94,14 +95,15 @@ class TrainingConfig:
     def from_kwargs(cls, **kwargs) -> TrainingConfig:
         cfg = from_kwargs(cls, kwargs, "training option")
         if cfg.min_steps < 0 or cfg.max_steps < 1 or cfg.min_steps > cfg.max_steps:
-            raise ValueError(f"need 0 <= min_steps <= max_steps, max_steps >= 1; got {cfg.min_steps}, {cfg.max_steps}")
+            raise InvalidValueError(f"need 0 <= min_steps <= max_steps, max_steps >= 1; got {cfg.min_steps}, "
+                                    f"{cfg.max_steps}")
         MarginRule(cfg.fraction)  # refuses a fraction outside the rule's range
         if cfg.slack is None:
             cfg = replace(cfg, slack=default_slack(cfg.fraction))
         if cfg.readout is None:
             cfg = replace(cfg, readout="recurrent" if cfg.feed == "concatenated" else "context")
         if cfg.slack < 0 or cfg.stop_margin < 0:
-            raise ValueError("slack and stop_margin must be non-negative")
+            raise InvalidValueError("slack and stop_margin must be non-negative")
         return cfg
 
 

@@ -6,19 +6,45 @@ from pathlib import Path
 
 import typer
 
-from certify.cli.common import callbacks, comparison_table, console, fail, tasks_option
+from certify.cli.common import (
+    ZOO_ALGO,
+    ZOO_EXP_ID,
+    ZOO_FOLDER,
+    ZOO_LOAD_BEST,
+    ZOO_LOAD_CHECKPOINT,
+    ZOO_LOAD_LAST_CHECKPOINT,
+    agent_env,
+    callbacks,
+    comparison_table,
+    console,
+    fail,
+    in_range,
+    output_folder,
+    say_chosen,
+    show_warnings,
+    tasks_option,
+    zoo_agent,
+)
 
 
 def compare_command(
     agent: list[str] = typer.Option([], "--agent", help="agent (repeat): SB3 .zip, module:function, oracle:casadi"),
-    env: str = typer.Option("parking", "--env", help="environment name"),
+    folder: Path | None = ZOO_FOLDER,
+    algo: str | None = ZOO_ALGO,
+    exp_id: int = ZOO_EXP_ID,
+    load_best: bool = ZOO_LOAD_BEST,
+    load_checkpoint: int | None = ZOO_LOAD_CHECKPOINT,
+    load_last_checkpoint: bool = ZOO_LOAD_LAST_CHECKPOINT,
+    env: str | None = typer.Option(None, "--env", help="environment name (default: the one the agent zips are "
+                                   "for, else parking)"),
     certificate: list[Path] = typer.Option([], "--certificate", help="certificate file(s); default: the env's"),
     rl_certificates: bool = typer.Option(False, "--rl-certificates",
                                          help="also train each agent's own certificate on its training tasks"),
     tasks: str | None = typer.Option(None, "--tasks", help="tasks to roll out (default: all tasks of the family)"),
     episodes: int = typer.Option(2, "--episodes", min=1, help="episodes per task"),
-    seed: int = typer.Option(0, "--seed", help="seeds start states and stochastic agents"),
-    threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
+    seed: int = typer.Option(0, "--seed", min=0, help="seeds start states and stochastic agents"),
+    threshold: float = typer.Option(10.0, "--threshold", callback=in_range(0, 100),
+                                    help="pass at most this violation %"),
     trust_agent: bool = typer.Option(False, "--trust-agent", help="plain SB3 loading (runs the zip's pickles)"),
     stochastic: bool = typer.Option(False, "--stochastic", help="sample actions (default: deterministic)"),
     output: Path = typer.Option(..., "-o", "--output", help="folder for reports, counterexamples and plots"),
@@ -29,11 +55,17 @@ def compare_command(
     from certify.evaluation import evaluate_agents, load_agents, resolve_certificates
     from certify.reports import write_comparison
 
-    if not agent:
-        fail("give at least one --agent")
+    zoo = zoo_agent(folder, algo, env, exp_id, load_best, load_checkpoint, load_last_checkpoint)
+    specs = [*agent, *([zoo] if zoo else [])]
+    if not specs:
+        fail("give at least one --agent (or -f/--folder LOGS --algo ALGO)")
+    env, env_note = agent_env(env, specs)
     model = make_model(env)
     indices = tasks_option(model, tasks)
-    agents = load_agents(agent, model, trust_agent, stochastic)
+    output_folder(output)
+    agents = load_agents(specs, model, trust_agent, stochastic, algo=algo if zoo is None else None)
+    say_chosen(env_note)
+    show_warnings(agents)
     cb = callbacks(quiet)
     certs = resolve_certificates(model, certificate, cb["notify"])
     runs = evaluate_agents(agents, model, certs, indices, episodes, seed, output, threshold=threshold,
