@@ -74,7 +74,7 @@ DELTA margin must meet. With DELTA = 1e-6 it holds for i < 2.2e9; ``MarginRule.e
 refuses a sound rule beyond ``MAX_SOUND_TASK`` (half that bound). []
 
 With f < 1 part (b) fails: V can fall by f over the horizon, so a trajectory can
-run its whole horizon without reaching the goal and show no violation (RESEARCH.md
+run its whole horizon without reaching the goal and show no violation (docs/research.md
 section 4); such a verdict is reported with ``sound: false``. Training with f = 1
 needs horizon room: the training hinge's margin is (1 + slack) eps_i, so an oracle
 trajectory of l checked transitions needs V to fall by (1 + slack) f l / N_i < 1
@@ -151,7 +151,7 @@ def default_slack(fraction: float) -> float:
     the long-standing default, measured to keep unseen Car-Parking tasks clean; f = 0.5 -> 1), for the sound
     f = 1 it is 25 % above the checked margin (slack 0.25). An oracle trajectory of l checked transitions then
     needs V to fall by max(1, 1.25 f) l / N_i < 1 over (DELTA, 1 - DELTA): the horizon room each environment's
-    horizon rule leaves (RESEARCH.md section 5; the environments' docstrings give their measurements).
+    horizon rule leaves (docs/research.md section 5; the environments' docstrings give their measurements).
     """
     return max(1.0 / fraction, 1.25) - 1.0
 

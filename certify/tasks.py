@@ -9,7 +9,7 @@ tasks 0..n_train-1 train a certificate, the others are unseen test tasks.
 A family may also map states into task-relative coordinates (the state relative
 to task i's goal, scaled by what the update functions change): a certificate fed
 these coordinates sees every task of the family alike, which is what lets it
-generalize to unseen indices (see RESEARCH.md in the design notes).
+generalize to unseen indices (docs/research.md section 2).
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ Parameterizations (``PARAMETERIZATIONS``):
   index), trained on conditions 2 and 3 with the paper's hinge loss, for
   reproduction. It has no top level: its reach-avoid view is the checker's
   absorbing rule only (``verifiers.empirical``). It fails on unseen tasks, and this is measured, not hidden. With
-  a fixed eps it collapses to the softplus floor (RESEARCH.md). With our eps rule
+  a fixed eps it collapses to the softplus floor (docs/research.md). With our eps rule
   the margins shrink with i, so it does not; instead C flattens beyond the
   training indices. On path-follower trajectories the MLP's C runs 1.34 -> 0.89
   on task 0 and 0.141 -> 0.106 on task 5, then stays near 0.073 from task 12 on.
