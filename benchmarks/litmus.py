@@ -1,91 +1,89 @@
-"""The litmus measurement behind the paper's RQ1 and RQ2, on Car-Parking, Reacher and Fetch Reach.
+"""The litmus measurement: does the verdict agree with ground truth, per environment, over full episodes?
 
-Per environment (``--env parking|reacher|fetch|all``, default all), certificates
-are trained on oracle trajectories of the training tasks (both parameterizations x
-both networks x ``--seeds`` seeds) and checked on a test set of the test tasks
-made of
+Per environment (``--env parking|reacher|fetch|all``) this script builds a test set
+of FULL episodes on the family's test tasks (every episode runs until it enters the
+goal, enters the unsafe set or reaches the task's horizon; none is cut short, and
+the script counts any that are), from many kinds of agents:
 
-- ``oracle``: oracle trajectories (should pass: few violations);
+- ``oracle``: CasADi plans from the test starts (replay-verified; the planner's
+  unsolved pairs are left out and counted);
 - ``perturbed s``: the oracle's actions replayed open loop with Gaussian noise of
-  standard deviation s added (clipped to the action box); where the noisy replay
-  has neither reached the goal nor violated a constraint when the oracle's actions
-  run out, it continues with the env's hold action until goal entry, a violation
-  or the task's horizon, as an episode of an agent would: some solve, some fail;
-- ``controls``: the actions of an oracle trajectory of the last training task
-  replayed from the test starts, then the hold action until the horizon (a
-  memorized training solution: fails);
-- the env's scripted baseline (``certify.policies``), rolled out from the oracle's
-  test starts: ``path-follower`` (Car-Parking: a closed-loop controller that solves
-  every task), ``joint-swing`` (Reacher: straight in joint space, hits the stacks in
-  the high tasks), ``greedy`` (Fetch: straight at the goal, solves every task);
-- ``random``: uniform random actions (fails, mostly).
+  std s on the normalized actions, continued with the env's hold action (``EnvSpec.hold``)
+  until goal, unsafe or horizon: some solve, some crash, some stall next to the goal;
+- ``memorized``: the actions of an oracle trajectory of the last training task replayed
+  from the test starts, then the hold action (a memorized training solution);
+- the env's scripted baselines (``certify.policies.scripted_names``) and ``random``;
+- the shipped agents (``certify.evaluation.shipped_agents``: Car-Parking's PPO zips);
+- every zoo agent of the env (``benchmarks.agent_zoo.zoo_agents``: SB3 / sb3-contrib
+  agents that solve, crash, time out, stall, or solve by other paths).
 
-Replays run in the simulator (``gymnasium.make(env_id)``, through
-``planners.arm.execute``): the analytic Car-Parking step, MuJoCo for Reacher and
-Fetch, so a replay's states and its success are the simulator's.
+Every agent rolls out from the same seeded test starts (``--episodes`` per task).
 
-How the parking recipe transfers:
+Near misses: failed full episodes that ended at the horizon close to the goal,
+their last state inside the goal box widened to twice its half-widths (for a
+``BoxRegion`` G: every coordinate within 2 x its tolerance of the centre). They come
+mostly from the perturbed replays (the noise levels of ``RECIPES`` are chosen to give
+some) and from agents that stall beside the goal.
 
-- All three action boxes are [-1, 1]^m, so the noise levels are stds on the
-  normalized actions, chosen per env (``RECIPES``) to give both solved and failed
-  perturbed trajectories: 0.005-0.05 for Car-Parking; 0.02-0.2 for Reacher (an
-  action of 1 is a 0.1 rad joint increment, a tip move of up to 7 cm, against a
-  2 x 1.2 cm goal box); 0.05-0.5 for Fetch (an action of 1 is a 5 cm gripper
-  displacement target, against a 2.5 cm goal box). ``--noise`` overrides them.
-- Hold action: Car-Parking brakes (steering straight); the arms take the zero
-  action (no joint increment; no gripper displacement), i.e. they stay where the
-  replay left them.
-- Fetch Reach has one fixed start state (eta_{i+1} = eta_i) and no constraints: its
-  test episodes of one task start from the same state (CasADi's plans are then
-  identical; the perturbations and the noise differ), no failure is ever a
-  collision, so the "absorbing" and "no crash" columns equal the plain ones, and
-  ``controls`` replays from the very same start as the training trajectory.
-- Reacher collisions are the simulator's (MuJoCo contacts); "ended by a collision"
-  and the absorbing check use the model's analytic ``violates`` at the last state,
-  which the MuJoCo model matches up to contact tolerances.
+Certificates (per env and certificate seed, ``--seeds``): the default certificate
+``certify.evaluation.oracle_certificate`` with ``OracleCertificateConfig(seed=s,
+network=...)`` (structured MLP; ``--networks mlp,lstm`` adds the LSTM), checked with
+the reach-avoid verdict (``verifiers.empirical.check``): "after". For contrast, main's
+old semantics: the lenient rule f = 0.25 (``training={"fraction": 0.25}``) checked as
+plain Definition 3.2 (``plain=True``): "before".
 
-Printed per env and certificate kind (mean and min..max over seeds): training
-violation %, violation % per kind of test trajectory, the AUROC of a trajectory's
-violation % as a detector of failed trajectories (all test trajectories), the same
-for near misses (the perturbed trajectories cut at their oracle's length, failed =
-not in the goal by then), the share of failed trajectories without any violation,
-and the oracle violation % by test task index. Because Car-Parking and Reacher
-have obstacles, a failure can be a collision that ends the episode while every
-transition before it made certificate progress; Definition 3.2 does not see
-constraints, so the AUROCs are also printed with the collision-ended failures
-left out ("no crash"). Each kind is checked as its own trajectory set (condition 3
-pairs tasks i, i+1 of the same episode within a kind).
+Figures per env, certificate seed and semantics, and the goals they are held to:
 
-The oracle is a flag (``--oracle``): a planner name (``casadi``, default, for every
-env; ``ompl``; ``ompl-joint`` for Reacher; replay-verified, executed in MuJoCo for
-Fetch) or ``scripted:NAME`` (the solving rollouts of a scripted policy, e.g.
-``scripted:path-follower`` on Car-Parking).
+- agent-level Spearman (``scipy.stats.spearmanr``) between each agent's test
+  violation % and its test success rate, over every row of the test set (perturbed
+  levels count as open-loop agents): goal <= -0.9;
+- trajectory-level AUROC of a trajectory's violation % as a score of failure
+  (Mann-Whitney U / (n_failed n_solved), ties one half): goal >= 0.99;
+- near-miss AUROC: the same over {near misses} vs {solved}: goal >= 0.95;
+- failed trajectories that are certified (zero violations): goal 0 (the theorem);
+- false alarms: solved trajectories that are not certified, % of solved: goal <= 5 %;
+- the oracle's test violation %: goal <= 1 %;
+- training violations (the certificate on its own oracle set): goal 0;
+- the adversary (``benchmarks.adversary.search``, slow and paced, ``--tries`` each on
+  the recipe's test tasks) against every certificate: finds, goal 0 with the sound
+  rule; run once against the lenient certificate (seed 0) for contrast.
 
-    python -m benchmarks.litmus [--env all] [--oracle casadi] [--seeds 3] [--episodes 2] [--json out.json]
-    python -m benchmarks.litmus --quick         # one seed, one test episode per task, two noise levels per env
+A goal is PASS when every certificate seed meets it, else MISS.
+
+Printed per env: the agent table (test success, violation % after and before,
+certified / solved / failed counts per seed), where the near misses came from, the
+adversary's finds, and the goal table. ``--json`` writes everything (per-agent rows,
+per-trajectory verdicts, figures, adversary runs).
+
+    python -m benchmarks.litmus [--env all] [--seeds 3] [--episodes 2] [--networks mlp] [--json out.json]
+    python -m benchmarks.litmus --quick      # 1 seed, 1 episode per task, 2 noise levels, a short adversary
+
+Run with ``CERTIFY_CACHE`` pointing at the cache that holds the zoo (``~/.cache/certify``);
+certificates are cached there too.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import torch
+from scipy import stats
 
 import certify
-from certify.certificates import train_certificate
 from certify.envs import env_names
 from certify.envs.base import EnvModel
-from certify.simulator_rollout import rollout_any
 from certify.envs.spec import MissingExtraError, env_spec, load
-from certify.policies import scripted_policy
-from certify.tasks import TaskFamily
+from certify.policies import scripted_names, scripted_policy
+from certify.simulator_rollout import rollout_any
+from certify.tasks import BoxRegion, GoalRegion, TaskFamily
 from certify.trajectories import Trajectory, TrajectorySet
 from planners.arm import execute
 from verifiers.empirical import check
@@ -98,24 +96,24 @@ HoldAction = Callable[[EnvModel, np.ndarray], np.ndarray]
 
 @dataclass(frozen=True)
 class EnvRecipe:
-    """How the parking recipe is instantiated on one environment (the rest comes from its ``EnvSpec``:
-    label, hold action, required extras).
+    """The env-specific choices of the test set (the rest comes from the env's ``EnvSpec``).
 
     Attributes:
-        noise: default perturbation levels (std of Gaussian noise on the normalized actions in [-1, 1]).
+        noise: perturbation levels (std of Gaussian noise on the normalized actions in [-1, 1]), chosen to give
+            solved, failed and near-miss replays.
         quick_noise: the levels of ``--quick``.
-        scripted: the scripted baseline rolled out on the test tasks (one of the spec's ``scripted``).
+        adversary_tasks: test tasks the adversary searches.
     """
 
-    noise: str
-    quick_noise: str
-    scripted: str
+    noise: tuple[float, ...]
+    quick_noise: tuple[float, ...]
+    adversary_tasks: tuple[int, ...]
 
 
 RECIPES: dict[str, EnvRecipe] = {
-    "parking": EnvRecipe("0.005,0.01,0.02,0.05", "0.01,0.05", "path-follower"),
-    "reacher": EnvRecipe("0.02,0.05,0.1,0.2", "0.05,0.2", "joint-swing"),
-    "fetch": EnvRecipe("0.05,0.1,0.2,0.5", "0.1,0.5", "greedy"),
+    "parking": EnvRecipe((0.005, 0.01, 0.02, 0.05), (0.01, 0.05), (5, 10, 15)),
+    "reacher": EnvRecipe((0.02, 0.05, 0.1, 0.2), (0.05, 0.2), (4, 6, 9)),
+    "fetch": EnvRecipe((0.05, 0.1, 0.2, 0.5), (0.1, 0.5), (4, 9)),
 }
 
 
@@ -139,6 +137,12 @@ def planner_oracle(name: str) -> OracleSource:
     return make
 
 
+def scripted_rollout(model: EnvModel, name: str, tasks: list[int], episodes: int, seed: int) -> TrajectorySet:
+    """Roll a scripted policy out (through the simulator where the model needs one), seeded."""
+    return rollout_any(model, scripted_policy(name, model, seed=seed), tasks, episodes=episodes, seed=seed,
+                       meta={"policy": name})
+
+
 def scripted_oracle(name: str) -> OracleSource:
     """The solving trajectories of a scripted policy (e.g. ``path-follower`` on Car-Parking)."""
     def make(model: EnvModel, tasks: list[int], episodes: int, seed: int) -> TrajectorySet:
@@ -156,13 +160,24 @@ def oracle_source(spec: str) -> OracleSource:
     return scripted_oracle(name) if sep and prefix == "scripted" else planner_oracle(spec)
 
 
-def scripted_rollout(model: EnvModel, name: str, tasks: list[int], episodes: int, seed: int) -> TrajectorySet:
-    """Roll a scripted policy out (through the simulator where the model needs one), seeded."""
-    return rollout_any(model, scripted_policy(name, model, seed=seed), tasks, episodes=episodes, seed=seed,
-                       meta={"policy": name})
+# --- the test set: full episodes of many kinds of agents ---------------------------------------------
 
+@dataclass
+class Source:
+    """One row of the test set: an agent (or a replay recipe) and its full test episodes.
 
-# --- test trajectories ----------------------------------------------------------------------------
+    Attributes:
+        name: the row's name ("oracle", "perturbed 0.01", "path-follower", a zoo agent's name, ...).
+        kind: "oracle", "perturbed", "memorized", "scripted", "random", "shipped" or "zoo:<recipe kind>".
+        ts: its trajectories (test tasks, ``episodes`` each).
+        seconds: wall time it took to produce them.
+    """
+
+    name: str
+    kind: str
+    ts: TrajectorySet
+    seconds: float = 0.0
+
 
 @dataclass(frozen=True)
 class ContinuedActions:
@@ -194,150 +209,367 @@ def replay_with_continuation(model: EnvModel, family: TaskFamily, start: np.ndar
     return ex.trajectory
 
 
-def cut(t: Trajectory, n_transitions: int) -> Trajectory:
-    """The trajectory cut after ``n_transitions`` steps (solved only if it is in the goal by then).
-
-    Replays stop at goal entry, so a trajectory longer than ``n_transitions`` was not in the goal by then.
-    """
-    if t.n_transitions <= n_transitions:
-        return t
-    return Trajectory(t.states[:n_transitions + 1], t.actions[:n_transitions], t.task_index, False,
-                      t.goal_mask[:n_transitions + 1])
-
-
-@dataclass
-class TestSet:
-    """The test trajectories by kind, and the near misses (perturbed trajectories cut at the oracle's length)."""
-
-    kinds: dict[str, TrajectorySet]
-    near_miss: dict[str, TrajectorySet]
-
-
-def build_test_set(model: EnvModel, recipe: EnvRecipe, family: TaskFamily, oracle_test: TrajectorySet,
-                   oracle_train: TrajectorySet, noise: list[float], episodes: int, seed: int,
-                   scripted_seed: int) -> TestSet:
-    """Oracle, perturbed, replayed-control, scripted-baseline and random test trajectories (see the docstring)."""
+def replay_sources(model: EnvModel, family: TaskFamily, oracle_test: TrajectorySet, oracle_train: TrajectorySet,
+                   noise: Sequence[float], seed: int) -> list[Source]:
+    """The perturbed oracle replays (one row per noise level) and the memorized training controls."""
     meta = oracle_test.meta
-    kinds = {"oracle": oracle_test}
-    near = {}
+    hold = load(env_spec(model.name).hold)
     rng = np.random.default_rng([seed, 7])
     env = gym.make(model.env_id).unwrapped
+    out = []
     try:
-        def replay(start: np.ndarray, actions: np.ndarray, i: int) -> Trajectory:
-            return replay_with_continuation(model, family, start, actions, i, load(env_spec(model.name).hold), env)
-
         for sigma in noise:
-            full, short = [], []
-            for t in oracle_test:
-                p = replay(t.states[0], t.actions + sigma * rng.standard_normal(t.actions.shape), t.task_index)
-                full.append(p)
-                short.append(cut(p, t.n_transitions))
-            kinds[f"perturbed {sigma:g}"] = TrajectorySet.from_trajectories(full, meta)
-            near[f"perturbed {sigma:g}"] = TrajectorySet.from_trajectories(short, meta)
+            t0 = time.perf_counter()
+            replays = [replay_with_continuation(model, family, t.states[0],
+                                                t.actions + sigma * rng.standard_normal(t.actions.shape),
+                                                t.task_index, hold, env) for t in oracle_test]
+            out.append(Source(f"perturbed {sigma:g}", "perturbed", TrajectorySet.from_trajectories(replays, meta),
+                              time.perf_counter() - t0))
+        t0 = time.perf_counter()
         last = oracle_train[int(np.flatnonzero(oracle_train.task_index == oracle_train.task_index.max())[0])]
-        kinds["controls"] = TrajectorySet.from_trajectories(
-            [replay(t.states[0], last.actions, t.task_index) for t in oracle_test], meta)
+        replays = [replay_with_continuation(model, family, t.states[0], last.actions, t.task_index, hold, env)
+                   for t in oracle_test]
+        out.append(Source("memorized", "memorized", TrajectorySet.from_trajectories(replays, meta),
+                          time.perf_counter() - t0))
     finally:
         env.close()
-    kinds[recipe.scripted] = scripted_rollout(model, recipe.scripted, family.test_indices, episodes, scripted_seed)
-    kinds["random"] = rollout_any(model, scripted_policy("random", model, seed=seed), family.test_indices,
-                                  episodes=episodes, seed=seed + 100)
-    return TestSet(kinds, near)
-
-
-# --- metrics -----------------------------------------------------------------------------------------
-
-def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
-    """P(score of a positive > score of a negative), ties counting one half (NaN without both classes)."""
-    scores, positive = np.asarray(scores, float), np.asarray(positive, bool)
-    n_pos, n_neg = int(positive.sum()), int((~positive).sum())
-    if n_pos == 0 or n_neg == 0:
-        return float("nan")
-    order = np.argsort(scores, kind="mergesort")
-    ranks = np.empty(scores.size)
-    sorted_scores = scores[order]
-    # average ranks over ties
-    _, first, counts = np.unique(sorted_scores, return_index=True, return_counts=True)
-    avg = first + (counts - 1) / 2.0 + 1.0
-    ranks[order] = np.repeat(avg, counts)
-    return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
-
-
-def crashed(model, ts: TrajectorySet) -> np.ndarray:
-    """Whether each trajectory ends in a state that violates the constraints (a collision ended it)."""
-    last = ts.state_offsets[1:] - 1
-    return model.violates(ts.states[last]) if len(ts) else np.zeros(0, bool)
-
-
-def evaluate(cert, model, family, train: TrajectorySet, tests: TestSet) -> dict:
-    """Violation % per kind, AUROCs (all failures; failures not ended by a collision), per-task oracle numbers."""
-    out: dict = {"train_violation_pct": check(cert, train, family).violation_pct, "kinds": {}}
-    scores, scores_abs, failed, crash = [], [], [], []
-    for kind, ts in tests.kinds.items():
-        r = check(cert, ts, family)
-        scores_abs.append(check(cert, ts, family, unsafe=model.violates).trajectory_violation_pct)
-        out["kinds"][kind] = {"violation_pct": r.violation_pct, "solved_pct": 100.0 * float(ts.solved.mean()),
-                              "trajectories": len(ts)}
-        scores.append(r.trajectory_violation_pct)
-        failed.append(~ts.solved)
-        crash.append(crashed(model, ts))
-        if kind == "oracle":
-            out["oracle_by_task"] = {t.index: t.violation_pct for t in r.tasks}
-        zero = r.trajectory_violations == 0
-        out["kinds"][kind]["failed_without_violation"] = int(np.sum(zero & ~ts.solved))
-    s, f, c = np.concatenate(scores), np.concatenate(failed), np.concatenate(crash)
-    sa = np.concatenate(scores_abs)
-    out["auroc"] = auroc(s, f)
-    out["auroc_absorbing"] = auroc(sa, f)
-    out["absorbing_failed_without_violation_pct"] = 100.0 * float(np.mean(sa[f] == 0)) if f.any() else float("nan")
-    out["auroc_no_crash"] = auroc(s[~c], f[~c])
-    out["failed"], out["crashed"] = int(f.sum()), int(c.sum())
-    out["failed_without_violation_pct"] = 100.0 * float(np.mean(s[f] == 0)) if f.any() else float("nan")
-    nf_ = f & ~c
-    out["no_crash_failed_without_violation_pct"] = 100.0 * float(np.mean(s[nf_] == 0)) if nf_.any() else float("nan")
-    ns, nsa, nf, nc = [], [], [], []
-    for ts in tests.near_miss.values():
-        r = check(cert, ts, family)
-        ns.append(r.trajectory_violation_pct)
-        nsa.append(check(cert, ts, family, unsafe=model.violates).trajectory_violation_pct)
-        nf.append(~ts.solved)
-        nc.append(crashed(model, ts))
-    if ns:
-        s, f, c = np.concatenate(ns), np.concatenate(nf), np.concatenate(nc)
-        out["near_miss_auroc"], out["near_miss_auroc_no_crash"] = auroc(s, f), auroc(s[~c], f[~c])
-        out["near_miss_auroc_absorbing"] = auroc(np.concatenate(nsa), f)
-        out["near_miss_failed"], out["near_miss_crashed"] = int(f.sum()), int(c.sum())
     return out
 
 
-def fmt(values: list[float], pct: bool = False) -> str:
-    v = np.asarray(values, float)
-    if np.all(np.isnan(v)):
+@dataclass(frozen=True)
+class AgentSpec:
+    """An agent to roll out: its row name, kind and ``certify.agents.load_agent`` spec."""
+
+    name: str
+    kind: str
+    spec: str
+
+
+def agent_specs(env: str, zoo: Path | None) -> list[AgentSpec]:
+    """The scripted baselines, random, the shipped agents and the zoo agents of ``env``."""
+    from benchmarks.agent_zoo import zoo_agents
+    from certify.evaluation import shipped_agents
+
+    specs = [AgentSpec(n, "random" if n == "random" else "scripted", f"scripted:{n}") for n in scripted_names(env)]
+    specs += [AgentSpec(p.stem, "shipped", str(p)) for p in shipped_agents(env)]
+    specs += [AgentSpec(z.name, f"zoo:{z.kind}", str(z.path)) for z in zoo_agents(env, out=zoo)]
+    return specs
+
+
+def agent_source(a: AgentSpec, model: EnvModel, tasks: list[int], episodes: int, seed: int) -> Source | str:
+    """The agent's test episodes, or why it could not be rolled out (a refusal or crash of the loader/policy)."""
+    from certify.agents import load_agent
+
+    t0 = time.perf_counter()
+    try:
+        ts = load_agent(a.spec, model).rollout(model, tasks, episodes=episodes, seed=seed)
+    except Exception as e:  # noqa: BLE001  (a failure to load or run is reported, not hidden)
+        return f"{type(e).__name__}: {' '.join(str(e).split())[:160]}"
+    return Source(a.name, a.kind, ts, time.perf_counter() - t0)
+
+
+# --- near misses ------------------------------------------------------------------------------------
+
+def widened(goal: GoalRegion, factor: float = 2.0) -> GoalRegion | None:
+    """G with its tolerances times ``factor`` (a ``BoxRegion``'s half-widths), or None for other regions."""
+    if isinstance(goal, BoxRegion):
+        return replace(goal, half_width=tuple(factor * np.asarray(goal.half_width, float)))
+    return None
+
+
+def near_misses(family: TaskFamily, ts: TrajectorySet, ended: np.ndarray) -> np.ndarray:
+    """Failed episodes that ended at the horizon with their last state within twice the goal's tolerance."""
+    last = ts.states[ts.state_offsets[1:] - 1]
+    out = np.zeros(len(ts), dtype=bool)
+    for i in np.unique(ts.task_index):
+        near = widened(family.task(int(i)).goal)
+        sel = (ts.task_index == i) & (ended == "horizon") & ~ts.solved
+        if near is not None and sel.any():
+            out[sel] = np.asarray(near.contains(last[sel]), bool)
+    return out
+
+
+# --- statistics -------------------------------------------------------------------------------------
+
+def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
+    """P(score of a positive > score of a negative), ties one half: U / (n_pos n_neg) (NaN without both)."""
+    scores, positive = np.asarray(scores, float), np.asarray(positive, bool)
+    pos, neg = scores[positive], scores[~positive]
+    if pos.size == 0 or neg.size == 0:
+        return float("nan")
+    return float(stats.mannwhitneyu(pos, neg, alternative="two-sided").statistic / (pos.size * neg.size))
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rho (``scipy.stats.spearmanr``; NaN with fewer than 3 points or a constant side)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if x.size < 3 or np.all(x == x[0]) or np.all(y == y[0]):
+        return float("nan")
+    return float(stats.spearmanr(x, y).statistic)
+
+
+# --- certificates and their verdicts ------------------------------------------------------------------
+
+@dataclass
+class CertificateRun:
+    """One certificate checked with one semantics.
+
+    Attributes:
+        label: e.g. "mlp seed 0".
+        semantics: "after" (reach-avoid verdict, sound rule f = 1) or "before" (plain Definition 3.2, lenient
+            f = 0.25: main's old semantics).
+        network: "mlp" or "lstm".
+        seed: the certificate's seed (``OracleCertificateConfig.seed``).
+        fraction: the margin rule's f.
+        plain: checked with ``plain=True``.
+        path: the certificate file (cached).
+    """
+
+    label: str
+    semantics: str
+    network: str
+    seed: int
+    fraction: float
+    plain: bool
+    path: str
+    cert: object = field(repr=False, default=None)
+    train: TrajectorySet | None = field(repr=False, default=None)
+
+
+@dataclass
+class AgentVerdict:
+    """One test-set row checked against one certificate."""
+
+    name: str
+    kind: str
+    trajectories: int
+    solved: int
+    failed: int
+    certified: int
+    certified_failed: int
+    false_alarms: int
+    """solved trajectories not certified."""
+    truncated: int
+    near_misses: int
+    success: float
+    violation_pct: float
+    ended: dict[str, int]
+
+
+@dataclass
+class TrajectoryVerdicts:
+    """Per-trajectory verdicts of the whole test set against one certificate (aligned arrays)."""
+
+    source: list[str]
+    violation_pct: np.ndarray
+    certified: np.ndarray
+    solved: np.ndarray
+    near_miss: np.ndarray
+    ended: np.ndarray
+
+    def to_json(self) -> dict:
+        return {"source": self.source, "violation_pct": self.violation_pct.round(4).tolist(),
+                "certified": self.certified.tolist(), "solved": self.solved.tolist(),
+                "near_miss": self.near_miss.tolist(), "ended": [str(e) for e in self.ended]}
+
+
+@dataclass
+class Figures:
+    """The goal figures of one certificate run (``GOALS``)."""
+
+    spearman: float
+    auroc: float
+    near_miss_auroc: float
+    failed_certified: int
+    false_alarm_pct: float
+    oracle_violation_pct: float
+    training_violations: int
+    agents: int
+    failed: int
+    solved: int
+    near_misses: int
+    truncated: int
+    adversary_finds: int | None = None
+    adversary_tries: int = 0
+
+
+def check_sources(run: CertificateRun, family: TaskFamily, sources: list[Source]
+                  ) -> tuple[list[AgentVerdict], TrajectoryVerdicts]:
+    """Check every row (each its own set: condition 3 pairs tasks of one episode within a row)."""
+    rows, parts = [], []
+    for s in sources:
+        r = check(run.cert, s.ts, family, plain=run.plain)
+        solved, cert, ended = s.ts.solved, r.certified, r.ended
+        near = near_misses(family, s.ts, ended)
+        rows.append(AgentVerdict(
+            name=s.name, kind=s.kind, trajectories=len(s.ts), solved=int(solved.sum()), failed=int((~solved).sum()),
+            certified=int(cert.sum()), certified_failed=int((cert & ~solved).sum()),
+            false_alarms=int((~cert & solved).sum()), truncated=int(np.sum(ended == "truncated")),
+            near_misses=int(near.sum()), success=float(solved.mean()) if len(s.ts) else float("nan"),
+            violation_pct=float(r.violation_pct), ended=r.ended_counts()))
+        parts.append((s.name, r.trajectory_violation_pct, cert, solved, near, ended))
+    traj = TrajectoryVerdicts(source=[n for n, *rest in parts for _ in range(rest[0].size)],
+                              violation_pct=np.concatenate([p[1] for p in parts]),
+                              certified=np.concatenate([p[2] for p in parts]),
+                              solved=np.concatenate([p[3] for p in parts]),
+                              near_miss=np.concatenate([p[4] for p in parts]),
+                              ended=np.concatenate([p[5] for p in parts]))
+    return rows, traj
+
+
+def figures(run: CertificateRun, family: TaskFamily, rows: list[AgentVerdict], traj: TrajectoryVerdicts) -> Figures:
+    """The goal figures from the verdicts (and the certificate's training set)."""
+    tr = check(run.cert, run.train, family, plain=run.plain)
+    solved, failed = traj.solved, ~traj.solved
+    oracle = next(r for r in rows if r.kind == "oracle")
+    keep = traj.solved | traj.near_miss
+    return Figures(
+        spearman=spearman([r.violation_pct for r in rows], [r.success for r in rows]),
+        auroc=auroc(traj.violation_pct, failed),
+        near_miss_auroc=auroc(traj.violation_pct[keep], traj.near_miss[keep]),
+        failed_certified=int(np.sum(traj.certified & failed)),
+        false_alarm_pct=100.0 * float(np.mean(~traj.certified[solved])) if solved.any() else float("nan"),
+        oracle_violation_pct=oracle.violation_pct,
+        training_violations=int(tr.n_violations + tr.count(1)),
+        agents=len(rows), failed=int(failed.sum()), solved=int(solved.sum()), near_misses=int(traj.near_miss.sum()),
+        truncated=int(np.sum(traj.ended == "truncated")))
+
+
+def make_certificate(model: EnvModel, network: str, seed: int, semantics: str) -> CertificateRun:
+    """The default certificate of ``seed`` ("after") or its lenient twin ("before"), cached."""
+    from certify.evaluation import OracleCertificateConfig, oracle_certificate
+
+    fraction = 1.0 if semantics == "after" else 0.25
+    training = {} if semantics == "after" else {"fraction": fraction}
+    bundle = oracle_certificate(model, OracleCertificateConfig(seed=seed, network=network, training=training))
+    rule = getattr(bundle.certificate, "margins", None)
+    if rule is not None:
+        fraction = float(rule.fraction)
+    return CertificateRun(label=f"{network} seed {seed}", semantics=semantics, network=network, seed=seed,
+                          fraction=fraction, plain=semantics == "before", path=str(bundle.path),
+                          cert=bundle.certificate, train=bundle.trajectories)
+
+
+# --- the adversary -----------------------------------------------------------------------------------
+
+@dataclass
+class AdversaryRun:
+    """One adversary search (``benchmarks.adversary.search``) against one certificate."""
+
+    certificate: str
+    semantics: str
+    fraction: float
+    task: int
+    mode: str
+    tries: int
+    survived: int
+    finds: int
+    seconds: float
+
+
+def run_adversary(run: CertificateRun, model: EnvModel, tasks: Sequence[int], tries: int) -> list[AdversaryRun]:
+    """Both modes on every task; searches the adversary cannot run (simulator models, LSTMs) report 0 tries."""
+    from benchmarks.adversary import MODES, search
+
+    out = []
+    for task in tasks:
+        for mode in MODES:
+            t0 = time.perf_counter()
+            res = search(run.cert, model, task, tries, mode, seed=task)
+            out.append(AdversaryRun(run.label, run.semantics, run.fraction, task, mode, res.tries, res.survived,
+                                    res.finds, time.perf_counter() - t0))
+    return out
+
+
+# --- goals ------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Goal:
+    """A figure's goal: ``key`` of ``Figures``, its text, and whether a value meets it."""
+
+    key: str
+    label: str
+    text: str
+    met: Callable[[float], bool]
+    pct: bool = False
+
+
+GOALS: tuple[Goal, ...] = (
+    Goal("spearman", "agent Spearman (viol. % vs success)", "<= -0.9", lambda v: v <= -0.9),
+    Goal("auroc", "AUROC failed vs solved", ">= 0.99", lambda v: v >= 0.99),
+    Goal("near_miss_auroc", "near-miss AUROC", ">= 0.95", lambda v: v >= 0.95),
+    Goal("failed_certified", "failed trajectories certified", "= 0", lambda v: v == 0),
+    Goal("false_alarm_pct", "false alarms, % of solved", "<= 5 %", lambda v: v <= 5.0, pct=True),
+    Goal("oracle_violation_pct", "oracle test violation %", "<= 1 %", lambda v: v <= 1.0, pct=True),
+    Goal("training_violations", "training violations", "= 0", lambda v: v == 0),
+    Goal("adversary_finds", "adversary finds", "= 0", lambda v: v == 0),
+)
+
+
+def verdict(goal: Goal, values: Sequence[float | None]) -> str:
+    """PASS when every seed meets the goal; MISS otherwise; n/a without a value (NaN: MISS)."""
+    vals = [v for v in values if v is not None]
+    if not vals:
         return "n/a"
-    m, lo, hi = np.nanmean(v), np.nanmin(v), np.nanmax(v)
-    d = 1 if pct else 2
-    return f"{m:.{d}f}" if f"{lo:.{d}f}" == f"{hi:.{d}f}" else f"{m:.{d}f} ({lo:.{d}f}-{hi:.{d}f})"
+    return "PASS" if all(not (isinstance(v, float) and math.isnan(v)) and goal.met(v) for v in vals) else "MISS"
 
 
-def write_value_plots(cert, family, train: TrajectorySet, tests: TestSet, folder: Path) -> None:
-    """Certificate values along one episode per task: training oracle + test oracle, and the noisiest perturbation."""
-    from certify.plots import plot_certificate_values
+# --- printing ---------------------------------------------------------------------------------------
 
-    folder.mkdir(parents=True, exist_ok=True)
-    noisiest = [k for k in tests.kinds if k.startswith("perturbed")][-1:]
-    for kind in ["oracle", *noisiest, "random"]:
-        ts = TrajectorySet.concatenate([train, tests.kinds[kind]]) if kind == "oracle" else tests.kinds[kind]
-        plot_certificate_values(check(cert, ts, family), folder / f"values_{kind.replace(' ', '_')}")
-
-
-def table(header: list[str], rows: list[list[str]]) -> None:
+def table(header: list[str], rows: list[list[str]], left: int = 1) -> None:
+    """A plain-text table; the first ``left`` columns left-aligned."""
     widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=True)]
     for row in [header] + rows:
-        print("  ".join(str(x).rjust(w) for x, w in zip(row, widths, strict=True)))
+        print("  ".join(str(x).ljust(w) if k < left else str(x).rjust(w)
+                        for k, (x, w) in enumerate(zip(row, widths, strict=True))))
 
+
+def value(v: float | None, pct: bool = False) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return "nan" if math.isnan(v) else f"{v:.{1 if pct else 2}f}"
+
+
+def print_agents(sources: list[Source], after: list[list[AgentVerdict]], before: list[list[AgentVerdict]]) -> None:
+    """Per agent: kind, test success, violation % (mean over seeds), certified / solved / failed per seed."""
+    header = ["agent", "kind", "n", "success %", "viol. % after", "viol. % before", "certified after (per seed)",
+              "certified before", "solved", "failed", "ended goal/unsafe/horizon", "near misses"]
+    rows = []
+    for k, s in enumerate(sources):
+        a0 = after[0][k]
+        rows.append([s.name, s.kind, str(a0.trajectories), f"{100 * a0.success:.0f}",
+                     f"{np.mean([a[k].violation_pct for a in after]):.1f}",
+                     f"{np.mean([b[k].violation_pct for b in before]):.1f}" if before else "-",
+                     ",".join(str(a[k].certified) for a in after),
+                     ",".join(str(b[k].certified) for b in before) if before else "-",
+                     str(a0.solved), str(a0.failed),
+                     f"{a0.ended['goal']}/{a0.ended['unsafe']}/{a0.ended['horizon']}"
+                     + (f" ({a0.truncated} truncated)" if a0.truncated else ""),
+                     str(a0.near_misses)])
+    table(header, rows, left=2)
+
+
+def print_goals(after: list[Figures], before: list[Figures]) -> None:
+    """The goal table: per figure, every seed's value after and before, and PASS/MISS per semantics."""
+    n = max(len(after), len(before))
+    header = ["figure", "goal"] + [f"after s{k}" for k in range(len(after))] + ["after"] \
+        + [f"before s{k}" for k in range(len(before))] + (["before"] if before else [])
+    rows = []
+    for g in GOALS:
+        va = [getattr(f, g.key) for f in after]
+        vb = [getattr(f, g.key) for f in before]
+        rows.append([g.label, g.text] + [value(v, g.pct) for v in va] + [verdict(g, va)]
+                    + [value(v, g.pct) for v in vb] + ([verdict(g, vb)] if before else []))
+    del n
+    table(header, rows, left=2)
+
+
+# --- one environment --------------------------------------------------------------------------------
 
 def run_env(env: str, args: argparse.Namespace) -> dict | None:
-    """Build the test set of ``env``, train and evaluate every certificate kind, print the tables."""
+    """Build the test set of ``env``, check it against every certificate, run the adversary, print the tables."""
     recipe = RECIPES[env]
     spec = env_spec(env)
     try:
@@ -345,115 +577,148 @@ def run_env(env: str, args: argparse.Namespace) -> dict | None:
     except MissingExtraError as e:
         print(f"{spec.label}: skipped ({e})\n")
         return None
-    noise = [float(x) for x in (args.noise or (recipe.quick_noise if args.quick else recipe.noise)).split(",")]
+    t_env = time.perf_counter()
+    noise = [float(x) for x in args.noise.split(",")] if args.noise else \
+        list(recipe.quick_noise if args.quick else recipe.noise)
     model = certify.make_model(env)
     family = model.family()
-    source = oracle_source(args.oracle)
+    tasks = family.test_indices
+    test_seed = args.seed + 1
+
+    # certificates first: the memorized controls replay the first certificate's training oracle
     t0 = time.perf_counter()
-    train = source(model, family.train_indices, args.train_episodes, args.seed)
-    test_oracle = source(model, family.test_indices, args.episodes, args.seed + 1)
-    tests = build_test_set(model, recipe, family, test_oracle, train, noise, args.episodes, args.seed + 2,
-                           scripted_seed=args.seed + 1)
-    built = time.perf_counter() - t0
-    print(f"{spec.label} litmus (--env {env}); oracle {args.oracle}: {len(train)} training trajectories (tasks "
-          f"{family.train_indices[0]}..{family.train_indices[-1]}), test set (tasks {family.test_indices[0]}.."
-          f"{family.test_indices[-1]}) built in {built:.0f} s:")
-    for kind, ts in tests.kinds.items():
-        print(f"  {kind:<15} {len(ts):>4} trajectories, {100 * ts.solved.mean():5.1f} % solved")
-    nm = np.concatenate([ts.solved for ts in tests.near_miss.values()])
-    print(f"  near misses     {nm.size:>4} trajectories, {100 * nm.mean():5.1f} % solved by the oracle's length")
-
-    results: dict[str, list[dict]] = {}
-    losses: dict[str, list[list[float]]] = {}
-    plots = args.plots / env if args.plots else None
-    for kind in args.kinds.split(","):
-        name, _, feed = kind.partition(":")
-        param, net = name.split("-")
+    runs: dict[str, list[CertificateRun]] = {"after": [], "before": []}
+    for network in args.networks.split(","):
         for seed in range(args.seeds):
-            t1 = time.perf_counter()
-            cert, log = train_certificate(train, family, model=net, param=param, seed=seed, feed=feed or "single")
-            res = evaluate(cert, model, family, train, tests)
-            res.update(seed=seed, train_seconds=log.seconds, epochs=log.epochs, converged=log.converged,
-                       train_violations=log.violations)
-            results.setdefault(kind, []).append(res)
-            losses.setdefault(kind, []).append(log.loss)
-            if plots and seed == 0:
-                write_value_plots(cert, family, train, tests, plots / kind.replace(":", "-"))
-            print(f"  {kind} seed {seed}: {log.epochs} epochs, {log.seconds:.1f} s, training violations "
-                  f"{log.violations}; evaluated in {time.perf_counter() - t1:.1f} s")
-    print_tables(family, list(tests.kinds), results)
-    if plots:
-        from certify.plots import plot_training_loss
+            runs["after"].append(make_certificate(model, network, seed, "after"))
+            if not args.no_before:
+                runs["before"].append(make_certificate(model, network, seed, "before"))
+    t_certs = time.perf_counter() - t0
 
-        for kind, runs in losses.items():
-            plot_training_loss(runs, plots / kind.replace(":", "-") / "training_loss",
-                               title=f"{spec.label}, {kind}: training loss over {len(runs)} seeds")
-        print(f"\nwrote plots under {plots}")
-    print()
-    return {"noise": noise, "results": results}
+    t0 = time.perf_counter()
+    sources = [Source("oracle", "oracle", oracle_source(args.oracle)(model, tasks, args.episodes, test_seed),
+                      time.perf_counter() - t0)]
+    sources += replay_sources(model, family, sources[0].ts, runs["after"][0].train, noise, args.seed + 2)
+    failures: dict[str, str] = {}
+    for a in agent_specs(env, args.zoo):
+        got = agent_source(a, model, tasks, args.episodes, test_seed)
+        if isinstance(got, Source):
+            sources.append(got)
+        else:
+            failures[a.name] = got
+    t_test = time.perf_counter() - t0
+    n_traj = sum(len(s.ts) for s in sources)
+    print(f"{spec.label} litmus (--env {env}): {len(sources)} agents, {n_traj} full test episodes on tasks "
+          f"{tasks[0]}..{tasks[-1]} ({args.episodes} per task, start seed {test_seed}), built in {t_test:.0f} s; "
+          f"{len(runs['after']) + len(runs['before'])} certificates in {t_certs:.0f} s")
+    for name, why in failures.items():
+        print(f"  {name}: not rolled out ({why})")
+
+    # verdicts
+    t0 = time.perf_counter()
+    checked: dict[str, list[tuple[list[AgentVerdict], TrajectoryVerdicts, Figures]]] = {"after": [], "before": []}
+    for sem, lst in runs.items():
+        for run in lst:
+            rows, traj = check_sources(run, family, sources)
+            checked[sem].append((rows, traj, figures(run, family, rows, traj)))
+    t_check = time.perf_counter() - t0
+
+    # the adversary: every sound certificate, and the lenient one of seed 0 once (checked reach-avoid)
+    t0 = time.perf_counter()
+    adv_tasks = recipe.adversary_tasks[:1] if args.quick else recipe.adversary_tasks
+    adversary: list[AdversaryRun] = []
+    for run, (_, _, fig) in zip(runs["after"], checked["after"], strict=True):
+        res = run_adversary(run, model, adv_tasks, args.tries)
+        adversary += res
+        if any(r.tries for r in res):
+            fig.adversary_finds, fig.adversary_tries = sum(r.finds for r in res), sum(r.tries for r in res)
+    lenient = next((r for r in runs["before"] if r.network == "mlp"), None)
+    if lenient is not None:
+        res = run_adversary(replace(lenient, semantics="lenient (reach-avoid check)"), model, adv_tasks, args.tries)
+        adversary += res
+        if any(r.tries for r in res) and checked["before"]:
+            fig = checked["before"][runs["before"].index(lenient)][2]
+            fig.adversary_finds, fig.adversary_tries = sum(r.finds for r in res), sum(r.tries for r in res)
+    t_adv = time.perf_counter() - t0
+
+    # tables
+    print("\nagents (success and counts from the test set; violation % the mean over certificate seeds; "
+          "'after' = reach-avoid, f = 1; 'before' = plain Definition 3.2, f = 0.25)")
+    print_agents(sources, [c[0] for c in checked["after"]], [c[0] for c in checked["before"]])
+    traj0 = checked["after"][0][1]
+    by_source: dict[str, int] = {}
+    for src in np.asarray(traj0.source)[traj0.near_miss]:
+        by_source[str(src)] = by_source.get(str(src), 0) + 1
+    print(f"\nnear misses (failed at the horizon, last state within 2x the goal tolerance): {int(traj0.near_miss.sum())}"
+          f" ({', '.join(f'{k} {v}' for k, v in by_source.items()) or 'none'}); solved: {int(traj0.solved.sum())}, "
+          f"failed: {int((~traj0.solved).sum())}")
+    if adversary:
+        print(f"\nadversary ({args.tries} tries per mode and task, tasks {', '.join(map(str, adv_tasks))}): finds "
+              f"(survivors before the replay re-check)")
+        by_cert: dict[tuple[str, str], list[AdversaryRun]] = {}
+        for a in adversary:
+            by_cert.setdefault((a.certificate, a.semantics), []).append(a)
+        table(["certificate", "rule", "slow", "paced"],
+              [[f"{c} ({sem})", f"f = {lst[0].fraction:g}"]
+               + ["n/a" if not sum(a.tries for a in lst if a.mode == m) else
+                  f"{sum(a.finds for a in lst if a.mode == m)}/{sum(a.tries for a in lst if a.mode == m)} "
+                  f"({sum(a.survived for a in lst if a.mode == m)})" for m in ("slow", "paced")]
+               for (c, sem), lst in by_cert.items()], left=2)
+    print(f"\ngoals ({spec.label}; after: reach-avoid verdict, sound rule f = 1; before: plain Definition 3.2, "
+          f"lenient f = 0.25; {traj0.solved.size} trajectories, {int((~traj0.solved).sum())} failed, "
+          f"{len(sources)} agents)")
+    print_goals([c[2] for c in checked["after"]], [c[2] for c in checked["before"]])
+    seconds = time.perf_counter() - t_env
+    print(f"\n{spec.label}: {seconds:.0f} s (certificates {t_certs:.0f}, test set {t_test:.0f}, checks {t_check:.0f}, "
+          f"adversary {t_adv:.0f})\n")
+
+    def runs_json(sem: str) -> list[dict]:
+        return [{"certificate": {k: v for k, v in asdict(run).items() if k not in ("cert", "train")},
+                 "figures": asdict(fig), "agents": [asdict(r) for r in rows], "trajectories": traj.to_json()}
+                for run, (rows, traj, fig) in zip(runs[sem], checked[sem], strict=True)]
+
+    return {"noise": noise, "test_seed": test_seed, "episodes": args.episodes,
+            "sources": [{"name": s.name, "kind": s.kind, "trajectories": len(s.ts), "seconds": s.seconds}
+                        for s in sources],
+            "not_rolled_out": failures, "after": runs_json("after"), "before": runs_json("before"),
+            "adversary": [asdict(a) for a in adversary], "goals": [{"key": g.key, "goal": g.text} for g in GOALS],
+            "seconds": {"total": seconds, "certificates": t_certs, "test_set": t_test, "checks": t_check,
+                        "adversary": t_adv}}
 
 
-def print_tables(family: TaskFamily, kinds: list[str], results: dict[str, list[dict]]) -> None:
-    """Violation % by kind, the detection table and the oracle violation % per test task."""
-    print("\nviolation % by kind of test trajectory (mean over seeds, min-max in brackets)")
-    table(["certificate", "train"] + kinds,
-          [[kind, fmt([r["train_violation_pct"] for r in runs], True)]
-           + [fmt([r["kinds"][k]["violation_pct"] for r in runs], True) for k in kinds]
-           for kind, runs in results.items()])
-    r0 = next(iter(results.values()))[0]
-    print(f"\ndetection of failed trajectories by violation % ({r0['failed']} failed, {r0['crashed']} of them ended "
-          f"by a collision; near misses: {r0.get('near_miss_failed', 0)} failed, {r0.get('near_miss_crashed', 0)} "
-          f"by a collision).\n'absorbing': checked with absorbing failures (an episode ended by a collision "
-          f"counts one condition-2 violation); 'no crash': failures ended by a collision left out")
-    keys = {"AUROC": "auroc", "absorbing": "auroc_absorbing", "no crash": "auroc_no_crash",
-            "near-miss AUROC": "near_miss_auroc", "near-miss absorbing": "near_miss_auroc_absorbing",
-            "near-miss no crash": "near_miss_auroc_no_crash", "failed w/o viol. %": "failed_without_violation_pct",
-            "absorbing failed w/o viol. %": "absorbing_failed_without_violation_pct"}
-    table(["certificate", *keys], [[kind] + [fmt([r.get(key, np.nan) for r in runs], pct=key.endswith("pct"))
-                                             for key in keys.values()] for kind, runs in results.items()])
-
-    print("\noracle violation % by test task index (mean over seeds)")
-    idx = family.test_indices
-    w = max(len("certificate"), *(len(k) for k in results)) + 2
-    print("certificate".ljust(w) + "".join(f"{i:>6}" for i in idx))
-    for kind, runs in results.items():
-        print(kind.ljust(w) + "".join(f"{np.mean([r['oracle_by_task'].get(i, np.nan) for r in runs]):>6.1f}"
-                                       for i in idx))
-
-
-def main() -> None:
+def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="all", choices=[*env_names(), "all"])
     ap.add_argument("--oracle", default="casadi",
-                    help="source of oracle trajectories: a planner name or scripted:NAME (e.g. scripted:path-follower)")
-    ap.add_argument("--seeds", type=int, default=3, help="certificate seeds per kind")
-    ap.add_argument("--episodes", type=int, default=2, help="test episodes per test task")
-    ap.add_argument("--train-episodes", type=int, default=3, help="oracle episodes per training task")
-    ap.add_argument("--noise", default=None,
-                    help="perturbation levels (action noise std), for every env (default: per env, see RECIPES)")
-    ap.add_argument("--kinds", default="structured-mlp,structured-lstm,paper-mlp,paper-lstm",
-                    help="certificates: PARAM-NET[:FEED], e.g. paper-lstm:concatenated (the paper's LSTM feeding)")
-    ap.add_argument("--seed", type=int, default=0, help="seeds the starts and the noise")
-    ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
-    ap.add_argument("--plots", type=Path, default=None,
-                    help="write the paper's two panels per env and certificate kind here (values: seed 0; loss: all "
-                         "seeds)")
-    ap.add_argument("--quick", action="store_true", help="1 seed, 1 test episode, two noise levels per env")
-    args = ap.parse_args()
+                    help="source of the test oracle: a planner name or scripted:NAME (e.g. scripted:path-follower)")
+    ap.add_argument("--seeds", type=int, default=3, help="seeds of the default certificate")
+    ap.add_argument("--networks", default="mlp", help="certificate networks, e.g. mlp,lstm")
+    ap.add_argument("--episodes", type=int, default=2, help="test episodes per test task and agent")
+    ap.add_argument("--noise", default=None, help="perturbation levels for every env (default: per env, RECIPES)")
+    ap.add_argument("--tries", type=int, default=30, help="adversary episodes per mode and task")
+    ap.add_argument("--no-before", action="store_true", help="skip main's old semantics (plain, f = 0.25)")
+    ap.add_argument("--zoo", type=Path, default=None, help="the zoo folder (default $CERTIFY_CACHE/zoo)")
+    ap.add_argument("--seed", type=int, default=0, help="seeds the test starts and the noise")
+    ap.add_argument("--json", type=Path, default=None, help="also write everything here")
+    ap.add_argument("--quick", action="store_true", help="1 seed, 1 episode, 2 noise levels, 5 adversary tries")
+    args = ap.parse_args(argv)
     if args.quick:
-        args.seeds, args.episodes, args.train_episodes = 1, 1, 2
+        args.seeds, args.episodes, args.tries = 1, 1, 5
     torch.set_num_threads(1)
+    t0 = time.perf_counter()
     out = {}
     for env in (list(RECIPES) if args.env == "all" else [args.env]):
         res = run_env(env, args)
         if res is not None:
             out[env] = res
+    print(f"litmus: {time.perf_counter() - t0:.0f} s")
     if args.json:
-        args.json.write_text(json.dumps({"oracle": args.oracle, "args": vars(args) | {"json": str(args.json)},
-                                         "envs": out}, indent=1,
-                                         default=lambda o: o.item() if hasattr(o, "item") else str(o)))
+        args.json.write_text(json.dumps({"args": {k: str(v) if isinstance(v, Path) else v
+                                                  for k, v in vars(args).items()}, "envs": out}, indent=1,
+                                        default=lambda o: o.item() if hasattr(o, "item") else str(o)))
         print(f"wrote {args.json}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
