@@ -209,6 +209,18 @@ def replay_with_continuation(model: EnvModel, family: TaskFamily, start: np.ndar
     return ex.trajectory
 
 
+def cut(t: Trajectory, n_transitions: int) -> Trajectory:
+    """The trajectory cut after ``n_transitions`` steps (solved only if it is in the goal by then).
+
+    The old near misses were perturbed replays cut at the oracle's length; no certificate can judge an episode
+    cut short, so this benchmark no longer uses it (tests/test_checker.py still checks it).
+    """
+    if t.n_transitions <= n_transitions:
+        return t
+    return Trajectory(t.states[:n_transitions + 1], t.actions[:n_transitions], t.task_index, False,
+                      t.goal_mask[:n_transitions + 1])
+
+
 def replay_sources(model: EnvModel, family: TaskFamily, oracle_test: TrajectorySet, oracle_train: TrajectorySet,
                    noise: Sequence[float], seed: int) -> list[Source]:
     """The perturbed oracle replays (one row per noise level) and the memorized training controls."""
@@ -375,9 +387,11 @@ class TrajectoryVerdicts:
 
 @dataclass
 class Figures:
-    """The goal figures of one certificate run (``GOALS``)."""
+    """The goal figures of one certificate run (``GOALS``; ``certified_spearman`` is for information)."""
 
     spearman: float
+    certified_spearman: float
+    """Spearman between an agent's share of certified trajectories and its success rate."""
     auroc: float
     near_miss_auroc: float
     failed_certified: int
@@ -425,6 +439,7 @@ def figures(run: CertificateRun, family: TaskFamily, rows: list[AgentVerdict], t
     keep = traj.solved | traj.near_miss
     return Figures(
         spearman=spearman([r.violation_pct for r in rows], [r.success for r in rows]),
+        certified_spearman=spearman([r.certified / max(r.trajectories, 1) for r in rows], [r.success for r in rows]),
         auroc=auroc(traj.violation_pct, failed),
         near_miss_auroc=auroc(traj.violation_pct[keep], traj.near_miss[keep]),
         failed_certified=int(np.sum(traj.certified & failed)),
@@ -503,12 +518,16 @@ GOALS: tuple[Goal, ...] = (
     Goal("oracle_violation_pct", "oracle test violation %", "<= 1 %", lambda v: v <= 1.0, pct=True),
     Goal("training_violations", "training violations", "= 0", lambda v: v == 0),
     Goal("adversary_finds", "adversary finds", "= 0", lambda v: v == 0),
+    Goal("truncated", "test episodes cut short (truncated)", "= 0", lambda v: v == 0),
+    Goal("certified_spearman", "(info) Spearman certified % vs success", "-", lambda v: True),
 )
 
 
 def verdict(goal: Goal, values: Sequence[float | None]) -> str:
-    """PASS when every seed meets the goal; MISS otherwise; n/a without a value (NaN: MISS)."""
+    """PASS when every seed meets the goal; MISS otherwise; n/a without a value (NaN: MISS); "-" for information."""
     vals = [v for v in values if v is not None]
+    if goal.text == "-":
+        return "-"
     if not vals:
         return "n/a"
     return "PASS" if all(not (isinstance(v, float) and math.isnan(v)) and goal.met(v) for v in vals) else "MISS"
@@ -553,7 +572,6 @@ def print_agents(sources: list[Source], after: list[list[AgentVerdict]], before:
 
 def print_goals(after: list[Figures], before: list[Figures]) -> None:
     """The goal table: per figure, every seed's value after and before, and PASS/MISS per semantics."""
-    n = max(len(after), len(before))
     header = ["figure", "goal"] + [f"after s{k}" for k in range(len(after))] + ["after"] \
         + [f"before s{k}" for k in range(len(before))] + (["before"] if before else [])
     rows = []
@@ -562,7 +580,6 @@ def print_goals(after: list[Figures], before: list[Figures]) -> None:
         vb = [getattr(f, g.key) for f in before]
         rows.append([g.label, g.text] + [value(v, g.pct) for v in va] + [verdict(g, va)]
                     + [value(v, g.pct) for v in vb] + ([verdict(g, vb)] if before else []))
-    del n
     table(header, rows, left=2)
 
 
@@ -649,8 +666,9 @@ def run_env(env: str, args: argparse.Namespace) -> dict | None:
     by_source: dict[str, int] = {}
     for src in np.asarray(traj0.source)[traj0.near_miss]:
         by_source[str(src)] = by_source.get(str(src), 0) + 1
-    print(f"\nnear misses (failed at the horizon, last state within 2x the goal tolerance): {int(traj0.near_miss.sum())}"
-          f" ({', '.join(f'{k} {v}' for k, v in by_source.items()) or 'none'}); solved: {int(traj0.solved.sum())}, "
+    where = ", ".join(f"{k} {v}" for k, v in by_source.items()) or "none"
+    print(f"\nnear misses (failed at the horizon, last state within 2x the goal tolerance): "
+          f"{int(traj0.near_miss.sum())} ({where}); solved: {int(traj0.solved.sum())}, "
           f"failed: {int((~traj0.solved).sum())}")
     if adversary:
         print(f"\nadversary ({args.tries} tries per mode and task, tasks {', '.join(map(str, adv_tasks))}): finds "
@@ -665,7 +683,8 @@ def run_env(env: str, args: argparse.Namespace) -> dict | None:
                   f"({sum(a.survived for a in lst if a.mode == m)})" for m in ("slow", "paced")]
                for (c, sem), lst in by_cert.items()], left=2)
     print(f"\ngoals ({spec.label}; after: reach-avoid verdict, sound rule f = 1; before: plain Definition 3.2, "
-          f"lenient f = 0.25; {traj0.solved.size} trajectories, {int((~traj0.solved).sum())} failed, "
+          f"lenient f = 0.25, the adversary against the lenient seed-0 certificate; {traj0.solved.size} "
+          f"trajectories, {int((~traj0.solved).sum())} failed, {int(traj0.near_miss.sum())} near misses, "
           f"{len(sources)} agents)")
     print_goals([c[2] for c in checked["after"]], [c[2] for c in checked["before"]])
     seconds = time.perf_counter() - t_env
@@ -695,7 +714,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--networks", default="mlp", help="certificate networks, e.g. mlp,lstm")
     ap.add_argument("--episodes", type=int, default=2, help="test episodes per test task and agent")
     ap.add_argument("--noise", default=None, help="perturbation levels for every env (default: per env, RECIPES)")
-    ap.add_argument("--tries", type=int, default=30, help="adversary episodes per mode and task")
+    ap.add_argument("--tries", type=int, default=None, help="adversary episodes per mode and task (30; --quick 5)")
     ap.add_argument("--no-before", action="store_true", help="skip main's old semantics (plain, f = 0.25)")
     ap.add_argument("--zoo", type=Path, default=None, help="the zoo folder (default $CERTIFY_CACHE/zoo)")
     ap.add_argument("--seed", type=int, default=0, help="seeds the test starts and the noise")
@@ -703,7 +722,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="1 seed, 1 episode, 2 noise levels, 5 adversary tries")
     args = ap.parse_args(argv)
     if args.quick:
-        args.seeds, args.episodes, args.tries = 1, 1, 5
+        args.seeds, args.episodes = 1, 1
+    if args.tries is None:
+        args.tries = 5 if args.quick else 30
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     out = {}
