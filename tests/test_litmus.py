@@ -71,3 +71,23 @@ def test_a_tiny_run_of_one_env(tmp_path, capsys):
     assert not any(c and not s for c, s in zip(traj["certified"], traj["solved"], strict=True))
     model = certify.make_model("fetch")
     assert rows[0]["trajectories"] == len(model.family().test_indices)
+
+
+@pytest.mark.slow
+def test_adversary_finds_nothing_against_the_sound_rule_and_creeps_past_the_lenient_one(parking, follower_set):
+    """The slow search on Car-Parking task 5 against certificates trained on path-follower runs: the sound rule
+    (f = 1) admits no failing full-horizon episode with zero violations; f = 0.25 does (re-checked by replay)."""
+    from benchmarks.adversary import search
+    from certify.certificates import train_certificate
+    from verifiers.empirical import check
+
+    family = parking.family()
+    train = follower_set.select(follower_set.task_index < 5)
+    sound, _ = train_certificate(train, family, model="mlp", seed=0)
+    lenient, _ = train_certificate(train, family, model="mlp", seed=0, fraction=0.25)
+    assert search(sound, parking, 5, 4, "slow", seed=5).finds == 0
+    found = search(lenient, parking, 5, 4, "slow", seed=5)
+    assert found.finds >= 1
+    r = check(lenient, found.trajectories, family)
+    assert not found.trajectories.solved.any() and (r.trajectory_violations == 0).all()
+    assert (r.ended == "horizon").all() and r.certified.all()
