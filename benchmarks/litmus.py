@@ -431,6 +431,24 @@ def check_sources(run: CertificateRun, family: TaskFamily, sources: list[Source]
     return rows, traj
 
 
+def lost_pairs(traj: TrajectoryVerdicts) -> dict[str, float]:
+    """Where the AUROC's lost (failed, solved) pairs lie: per agent, the share of all pairs in which one of its
+    failures scores at most a solved trajectory (ties one half), of the failed side; the same keyed "solved: NAME"
+    for the solved side. The two sides each sum to 1 - AUROC."""
+    f, s = traj.violation_pct[~traj.solved], traj.violation_pct[traj.solved]
+    if not f.size or not s.size:
+        return {}
+    lost = (f[:, None] < s[None, :]) + 0.5 * (f[:, None] == s[None, :])
+    total = f.size * s.size
+    src = np.asarray(traj.source)
+    out: dict[str, float] = {}
+    for name, share in zip(src[~traj.solved], lost.sum(axis=1) / total, strict=True):
+        out[str(name)] = out.get(str(name), 0.0) + float(share)
+    for name, share in zip(src[traj.solved], lost.sum(axis=0) / total, strict=True):
+        out[f"solved: {name}"] = out.get(f"solved: {name}", 0.0) + float(share)
+    return out
+
+
 def figures(run: CertificateRun, family: TaskFamily, rows: list[AgentVerdict], traj: TrajectoryVerdicts) -> Figures:
     """The goal figures from the verdicts (and the certificate's training set)."""
     tr = check(run.cert, run.train, family, plain=run.plain)
@@ -548,7 +566,7 @@ def value(v: float | None, pct: bool = False) -> str:
         return "-"
     if isinstance(v, (int, np.integer)):
         return str(int(v))
-    return "nan" if math.isnan(v) else f"{v:.{1 if pct else 2}f}"
+    return "nan" if math.isnan(v) else f"{v:.{1 if pct else 3}f}"
 
 
 def print_agents(sources: list[Source], after: list[list[AgentVerdict]], before: list[list[AgentVerdict]]) -> None:
@@ -670,6 +688,12 @@ def run_env(env: str, args: argparse.Namespace) -> dict | None:
     print(f"\nnear misses (failed at the horizon, last state within 2x the goal tolerance): "
           f"{int(traj0.near_miss.sum())} ({where}); solved: {int(traj0.solved.sum())}, "
           f"failed: {int((~traj0.solved).sum())}")
+    lost = lost_pairs(traj0)
+    top = [(k, v) for k, v in sorted(lost.items(), key=lambda kv: -kv[1]) if v >= 0.002]
+    print(f"AUROC's lost pairs (after, seed 0; 1 - AUROC = {1 - checked['after'][0][2].auroc:.3f}), by agent: "
+          + (", ".join(f"{k} {v:.3f}" for k, v in top[:8]) or "none"))
+    fa = [f"{r.name} {r.false_alarms}/{r.solved}" for r in checked["after"][0][0] if r.false_alarms]
+    print(f"false alarms (after, seed 0; solved, not certified), by agent: {', '.join(fa) or 'none'}")
     if adversary:
         print(f"\nadversary ({args.tries} tries per mode and task, tasks {', '.join(map(str, adv_tasks))}): finds "
               f"(survivors before the replay re-check)")
@@ -693,7 +717,8 @@ def run_env(env: str, args: argparse.Namespace) -> dict | None:
 
     def runs_json(sem: str) -> list[dict]:
         return [{"certificate": {k: v for k, v in asdict(run).items() if k not in ("cert", "train")},
-                 "figures": asdict(fig), "agents": [asdict(r) for r in rows], "trajectories": traj.to_json()}
+                 "figures": asdict(fig), "agents": [asdict(r) for r in rows], "auroc_lost_pairs": lost_pairs(traj),
+                 "trajectories": traj.to_json()}
                 for run, (rows, traj, fig) in zip(runs[sem], checked[sem], strict=True)]
 
     return {"noise": noise, "test_seed": test_seed, "episodes": args.episodes,

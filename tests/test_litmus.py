@@ -91,3 +91,17 @@ def test_adversary_finds_nothing_against_the_sound_rule_and_creeps_past_the_leni
     r = check(lenient, found.trajectories, family)
     assert not found.trajectories.solved.any() and (r.trajectory_violations == 0).all()
     assert (r.ended == "horizon").all() and r.certified.all()
+
+
+def test_lost_pairs_sum_to_one_minus_auroc_on_each_side():
+    traj = litmus.TrajectoryVerdicts(source=["a", "a", "b", "c", "c"],
+                                     violation_pct=np.array([0.0, 5.0, 5.0, 0.0, 10.0]),
+                                     certified=np.array([True, False, False, True, False]),
+                                     solved=np.array([True, False, True, True, False]),
+                                     near_miss=np.zeros(5, bool), ended=np.array(["goal"] * 5, dtype=object))
+    lost = litmus.lost_pairs(traj)
+    a = litmus.auroc(traj.violation_pct, ~traj.solved)
+    # failures {a: 5, c: 10} vs solved {a: 0, b: 5, c: 0}: a's 5 ties b's 5 (one half of one pair in six)
+    assert lost == {"a": pytest.approx(0.5 / 6), "c": 0.0, "solved: a": 0.0, "solved: b": pytest.approx(0.5 / 6),
+                    "solved: c": 0.0}
+    assert sum(v for k, v in lost.items() if not k.startswith("solved")) == pytest.approx(1 - a)
