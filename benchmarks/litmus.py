@@ -588,10 +588,11 @@ def print_agents(sources: list[Source], after: list[list[AgentVerdict]], before:
     table(header, rows, left=2)
 
 
-def print_goals(after: list[Figures], before: list[Figures]) -> None:
-    """The goal table: per figure, every seed's value after and before, and PASS/MISS per semantics."""
-    header = ["figure", "goal"] + [f"after s{k}" for k in range(len(after))] + ["after"] \
-        + [f"before s{k}" for k in range(len(before))] + (["before"] if before else [])
+def print_goals(after: list[Figures], before: list[Figures], labels: list[str], before_labels: list[str]) -> None:
+    """The goal table: per figure, every certificate's value after and before, and PASS/MISS per semantics (over
+    every certificate of it: all seeds, all networks)."""
+    header = ["figure", "goal"] + [f"after {x}" for x in labels] + ["after"] \
+        + [f"before {x}" for x in before_labels] + (["before"] if before else [])
     rows = []
     for g in GOALS:
         va = [getattr(f, g.key) for f in after]
@@ -710,7 +711,11 @@ def run_env(env: str, args: argparse.Namespace) -> dict | None:
           f"lenient f = 0.25, the adversary against the lenient seed-0 certificate; {traj0.solved.size} "
           f"trajectories, {int((~traj0.solved).sum())} failed, {int(traj0.near_miss.sum())} near misses, "
           f"{len(sources)} agents)")
-    print_goals([c[2] for c in checked["after"]], [c[2] for c in checked["before"]])
+    def short(run: CertificateRun) -> str:
+        return f"{run.network} s{run.seed}" if len(args.networks.split(",")) > 1 else f"s{run.seed}"
+
+    print_goals([c[2] for c in checked["after"]], [c[2] for c in checked["before"]],
+                [short(r) for r in runs["after"]], [short(r) for r in runs["before"]])
     seconds = time.perf_counter() - t_env
     print(f"\n{spec.label}: {seconds:.0f} s (certificates {t_certs:.0f}, test set {t_test:.0f}, checks {t_check:.0f}, "
           f"adversary {t_adv:.0f})\n")
