@@ -50,8 +50,10 @@ Figures per env, certificate seed and semantics, and the goals they are held to:
 
 A goal is PASS when every certificate seed meets it, else MISS.
 
-Printed per env: the agent table (test success, violation % after and before,
-certified / solved / failed counts per seed), where the near misses came from, the
+Printed per env: the agent-level Spearman's ceiling (the best any untied score can
+reach when many agents tie on success), the agent table (test success, violation %
+after and before, certified / solved / failed counts per seed), where the near misses
+came from, where the AUROC's lost pairs lie and the false alarms (by agent), the
 adversary's finds, and the goal table. ``--json`` writes everything (per-agent rows,
 per-trajectory verdicts, figures, adversary runs).
 
@@ -318,6 +320,13 @@ def spearman(x: np.ndarray, y: np.ndarray) -> float:
     if x.size < 3 or np.all(x == x[0]) or np.all(y == y[0]):
         return float("nan")
     return float(stats.spearmanr(x, y).statistic)
+
+
+def spearman_ceiling(success: np.ndarray) -> float:
+    """The most negative Spearman any untied score can reach against ``success`` (a score that orders the agents
+    exactly by success, ties broken): agents that tie on success (many at 0 %) cap the agent-level figure."""
+    x = np.asarray(success, float)
+    return spearman(-(x + 1e-9 * np.arange(x.size)), x)
 
 
 # --- certificates and their verdicts ------------------------------------------------------------------
@@ -678,6 +687,8 @@ def run_env(env: str, args: argparse.Namespace) -> dict | None:
     t_adv = time.perf_counter() - t0
 
     # tables
+    ceiling = spearman_ceiling(np.array([r.success for r in checked["after"][0][0]]))
+    print(f"\nagent Spearman's ceiling with these agents (a perfect ranking, success ties broken): {ceiling:.3f}")
     print("\nagents (success and counts from the test set; violation % the mean over certificate seeds; "
           "'after' = reach-avoid, f = 1; 'before' = plain Definition 3.2, f = 0.25)")
     print_agents(sources, [c[0] for c in checked["after"]], [c[0] for c in checked["before"]])
@@ -729,7 +740,8 @@ def run_env(env: str, args: argparse.Namespace) -> dict | None:
     return {"noise": noise, "test_seed": test_seed, "episodes": args.episodes,
             "sources": [{"name": s.name, "kind": s.kind, "trajectories": len(s.ts), "seconds": s.seconds}
                         for s in sources],
-            "not_rolled_out": failures, "after": runs_json("after"), "before": runs_json("before"),
+            "not_rolled_out": failures, "spearman_ceiling": ceiling,
+            "after": runs_json("after"), "before": runs_json("before"),
             "adversary": [asdict(a) for a in adversary], "goals": [{"key": g.key, "goal": g.text} for g in GOALS],
             "seconds": {"total": seconds, "certificates": t_certs, "test_set": t_test, "checks": t_check,
                         "adversary": t_adv}}

@@ -105,3 +105,9 @@ def test_lost_pairs_sum_to_one_minus_auroc_on_each_side():
     assert lost == {"a": pytest.approx(0.5 / 6), "c": 0.0, "solved: a": 0.0, "solved: b": pytest.approx(0.5 / 6),
                     "solved: c": 0.0}
     assert sum(v for k, v in lost.items() if not k.startswith("solved")) == pytest.approx(1 - a)
+
+
+def test_spearman_ceiling_when_agents_tie_on_success():
+    # success ranks [1.5, 1.5, 3] against score ranks [3, 2, 1]: -1.5 / sqrt(1.5 * 2)
+    assert litmus.spearman_ceiling(np.array([0.0, 0.0, 1.0])) == pytest.approx(-1.5 / math.sqrt(3))
+    assert litmus.spearman_ceiling(np.array([0.0, 0.5, 1.0])) == pytest.approx(-1.0)
