@@ -33,7 +33,6 @@ import hashlib
 import json
 import os
 import time
-import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager, contextmanager
 from dataclasses import asdict, dataclass, field
@@ -68,8 +67,6 @@ Notify = Callable[[str], None]
 ProgressBar = Callable[[str, int], AbstractContextManager[Callable[[int], None] | None]]
 """``progress(label, total)``: a context manager yielding ``update(done)`` (or None for no display)."""
 
-# the shipped demo agents (SB3 zips with a certify.json member naming their env)
-EXAMPLE_AGENTS = Path(__file__).resolve().parents[1] / "examples" / "agents"
 
 
 class MismatchError(CertifyError):
@@ -498,20 +495,23 @@ def check_agent(agent, model: EnvModel, certificate: CertificateBundle, tasks: S
 # --- the demo --------------------------------------------------------------------------------------------------
 
 
-def shipped_agents(env: str, folder: Path = EXAMPLE_AGENTS) -> list[Path]:
-    """The demo agents shipped in ``examples/agents/`` that were trained on ``env``.
+def shipped_agents(env: str | None = None, folder: Path | None = None) -> list[Path]:
+    """The agents shipped with certify (package data ``certify/agents/shipped/``) trained on ``env`` (all: None).
 
     A zip's environment is read from its ``certify.json`` member (plain JSON, written
-    by ``certify train-agent``); zips without one are not demo agents.
+    by ``certify train-agent``); zips without one are not shipped agents. ``folder``
+    looks elsewhere (``certify.agents.shipped.FOLDER`` by default; it resolves inside an
+    installed package too).
     """
+    from certify.agents.shipped import FOLDER, read_member
+
     found = []
+    folder = Path(folder) if folder is not None else FOLDER
     for path in sorted(folder.glob("*.zip")) if folder.is_dir() else []:
-        try:
-            with zipfile.ZipFile(path) as z:
-                doc = json.loads(z.read("certify.json"))
-        except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        doc = read_member(path)
+        if doc is None:
             continue
-        if (doc.get("training") or {}).get("env") == env:
+        if env is None or (doc.get("training") or {}).get("env") == env:
             found.append(path)
     return found
 
@@ -523,7 +523,7 @@ def demo_agents(env: str, planner: str = "casadi", notify: Notify | None = None)
     specs = [str(p) for p in shipped_agents(env)]
     if not specs:  # no trained agents shipped for this env: its scripted baselines stand in
         specs = [f"scripted:{n}" for n in scripted_names(env) if n != "random"]
-        _say(notify, f"no shipped demo agents for {env!r} in examples/agents/: checking scripted baselines "
+        _say(notify, f"no shipped demo agents for {env!r} in certify/agents/shipped/: checking scripted baselines "
                      f"({', '.join(specs) or 'none'}) and the oracle")
     return [*specs, f"oracle:{planner}"]
 

@@ -86,8 +86,14 @@ def _constant(a: np.ndarray) -> bool:
 
 
 def _interval(data: tuple[np.ndarray, ...], statistic, *, paired: bool, vectorized: bool, seed: int,
-              n_resamples: int, method: str, confidence: float) -> tuple[float, float, str | None]:
-    """``scipy.stats.bootstrap``'s interval, or NaNs and the reason (scipy warns instead of failing)."""
+              n_resamples: int, method: str, confidence: float,
+              drop_undefined: bool = False) -> tuple[float, float, str | None]:
+    """``scipy.stats.bootstrap``'s interval, or NaNs and the reason (scipy warns instead of failing).
+
+    ``drop_undefined`` (percentile method only): resamples on which the statistic is undefined
+    (a correlation of a resample whose values are all tied) are left out of the percentiles
+    instead of making the interval NaN, and the reason says how many were left out.
+    """
     from scipy import stats
 
     with warnings.catch_warnings():
@@ -95,9 +101,15 @@ def _interval(data: tuple[np.ndarray, ...], statistic, *, paired: bool, vectoriz
         res = stats.bootstrap(data, statistic, n_resamples=n_resamples, paired=paired, vectorized=vectorized,
                               confidence_level=confidence, method=method, rng=np.random.default_rng(seed))
     low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
-    if math.isnan(low) or math.isnan(high):
-        return NAN, NAN, "the bootstrap distribution is degenerate (resamples with constant data)"
-    return low, high, None
+    if not (math.isnan(low) or math.isnan(high)):
+        return low, high, None
+    dist = np.asarray(res.bootstrap_distribution, dtype=np.float64).ravel()
+    ok = dist[np.isfinite(dist)]
+    if drop_undefined and method == "percentile" and ok.size >= 0.5 * dist.size:
+        alpha = (1 - confidence) / 2
+        low, high = (float(v) for v in np.percentile(ok, [100 * alpha, 100 * (1 - alpha)]))
+        return low, high, f"{dist.size - ok.size}/{dist.size} all-tied resamples left out"
+    return NAN, NAN, "the bootstrap distribution is degenerate (resamples with constant data)"
 
 
 def mean_ci(values: Sequence[float], confidence: float = CONFIDENCE, seed: int = 0, n_resamples: int = RESAMPLES,
@@ -136,7 +148,8 @@ def correlation(x: Sequence[float], y: Sequence[float], method: str = "spearman"
 
     Pairs where either value is NaN are dropped. Fewer than three pairs, or a constant
     sample, give NaN with the reason. The interval uses the percentile method (BCa's
-    jackknife breaks on the ties that rank data of a few agents are full of).
+    jackknife breaks on the ties that rank data of a few agents are full of); resamples
+    whose values are all tied have no coefficient and are left out (the reason says how many).
     """
     test = _coefficient(method)
     xa, ya = np.asarray(x, dtype=np.float64).ravel(), np.asarray(y, dtype=np.float64).ravel()
@@ -153,7 +166,8 @@ def correlation(x: Sequence[float], y: Sequence[float], method: str = "spearman"
     res = test(xa, ya)
     value, p = float(res.statistic), float(res.pvalue)
     low, high, why = _interval((xa, ya), lambda a, b: test(a, b).statistic, paired=True, vectorized=False, seed=seed,
-                               n_resamples=n_resamples, method="percentile", confidence=confidence)
+                               n_resamples=n_resamples, method="percentile", confidence=confidence,
+                               drop_undefined=True)
     return Correlation(value, low, high, n=n, reason=why, pvalue=p, method=method)
 
 

@@ -80,3 +80,10 @@ def test_paired_difference():
     assert "one repetition" in paired_difference([1.0], [0.0]).reason
     assert "constant" in paired_difference([2.0, 3.0], [1.0, 2.0]).reason
     assert "no complete pair" in paired_difference([math.nan], [1.0]).reason
+
+
+def test_correlation_interval_leaves_out_tied_resamples():
+    # most agents solve everything: some resamples hold only y = 1 and have no coefficient
+    x, y = [1, 2, 3, 4, 5, 6], [1, 1, 1, 1, 0, 0]
+    c = correlation(x, y, "spearman", seed=0)
+    assert c.value < 0 and -1 <= c.low <= c.high <= 1 and "left out" in c.reason

@@ -1,0 +1,80 @@
+"""``certify benchmark``: the paper's evaluation protocol (``certify.benchmark.run_benchmark``) from the shell."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from certify.cli.common import console, err_console, fail, say
+
+
+def _split(values: list[str]) -> tuple[str, ...]:
+    """Repeatable options that also take comma-separated lists."""
+    return tuple(v.strip() for text in values for v in text.split(",") if v.strip())
+
+
+def benchmark_command(
+    env: list[str] = typer.Option(["parking"], "--env", help="parking, reacher, fetch or all (repeatable)"),
+    agent: list[str] = typer.Option([], "--agent", help="agent (repeatable): SB3 .zip, shipped:NAME, scripted:NAME, "
+                                                        "oracle:PLANNER, module:function; default: each env's "
+                                                        "shipped agents and scripted baselines"),
+    repetitions: int | None = typer.Option(None, "--repetitions", min=1, help="repetitions (default 10; 3 --quick)"),
+    episodes: int | None = typer.Option(None, "--episodes", min=1, help="rollouts per task (default 5; 2 --quick)"),
+    oracle_episodes: int | None = typer.Option(None, "--oracle-episodes", min=1,
+                                               help="oracle plans per training task (default 4; 2 --quick)"),
+    kinds: list[str] = typer.Option(["structured-mlp"], "--certificate-kinds",
+                                    help="certificate kinds PARAM-NETWORK, comma-separated (structured-mlp, "
+                                         "structured-lstm, paper-mlp, paper-lstm)"),
+    sources: str = typer.Option("oracle,rl", "--sources", help="certificate sources: oracle, rl or both"),
+    tasks: str | None = typer.Option(None, "--tasks", help="tasks rolled out on each env (default: all)"),
+    planner: str = typer.Option("casadi", "--planner", help="oracle planner"),
+    threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
+    absorbing: bool = typer.Option(False, "--absorbing", help="an episode ended by a constraint violation counts "
+                                                              "one more violation (as check --absorbing)"),
+    seed: int = typer.Option(0, "--seed", help="base seed of the repetitions' seeds"),
+    quick: bool = typer.Option(False, "--quick", help="3 repetitions, 2 episodes, 2 oracle plans per task"),
+    backend: str = typer.Option("local", "--backend", help="local (process pool) or ray"),
+    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="parallel workers (local) or CPUs (local Ray)"),
+    ray_address: str | None = typer.Option(None, "--ray-address", help="Ray cluster address (default: a local one)"),
+    no_plots: bool = typer.Option(False, "--no-plots", help="no figures and no per-check plots"),
+    output: Path = typer.Option(..., "-o", "--output", help="folder for benchmark.json, runs.parquet, summary.md, "
+                                                            "figures/, shards/ and runs/"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
+) -> None:
+    """Run the paper's protocol: agents x oracle/RL-trained certificates x repetitions, with statistics."""
+    from rich.table import Table
+
+    from certify.benchmark import CLI_COLUMNS, BenchmarkConfig, BenchmarkInterrupted, iter_env_tables, \
+        run_benchmark
+
+    if backend not in ("local", "ray"):
+        fail(f"--backend {backend}: choose local or ray")
+    if ray_address and backend != "ray":
+        fail("--ray-address needs --backend ray")
+    config = BenchmarkConfig(out_dir=output, envs=_split(env), agents=tuple(agent), repetitions=repetitions,
+                             episodes=episodes, oracle_episodes=oracle_episodes, certificate_kinds=_split(kinds),
+                             sources=_split([sources]), tasks=tasks, planner=planner, threshold=threshold,
+                             absorbing=absorbing, seed=seed, quick=quick, backend=backend, jobs=jobs,
+                             ray_address=ray_address, plots=not no_plots)
+    try:
+        result = run_benchmark(config, notify=lambda m: say(m, quiet))
+    except BenchmarkInterrupted as e:
+        err_console.print(f"certify: {e}", highlight=False, markup=False, soft_wrap=True)
+        raise typer.Exit(130) from None
+    cfg = result.config
+    for env_name, rows, lines in iter_env_tables(result):
+        table = Table(title=f"{env_name}: {cfg.repetitions} repetitions, mean [95 % CI] (* failed training tasks)")
+        for col in CLI_COLUMNS:
+            table.add_column(col, justify="left" if col in ("agent", "cert.") else "right", no_wrap=True)
+        for row in rows:
+            table.add_row(*row)
+        console.print(table)
+        for line in lines:
+            console.print(f"  {line}", highlight=False)
+    console.print(f"{result.computed} shard(s) computed, {result.skipped} reused, {result.seconds:.1f} s; wrote "
+                  f"{output}/ (benchmark.json, runs.parquet, summary.md, figures/, shards/, runs/)")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("benchmark")(benchmark_command)
