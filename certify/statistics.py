@@ -133,12 +133,17 @@ def mean_ci(values: Sequence[float], confidence: float = CONFIDENCE, seed: int =
 
 
 def _coefficient(method: str):
+    """(the test: p-value and statistic, a vectorized statistic over the last axis for the bootstrap)."""
     from scipy import stats
 
     if method == "spearman":
-        return lambda x, y: stats.spearmanr(x, y)
+        # Spearman's rho is Pearson's r of the ranks; scipy's pearsonr and rankdata take an axis, spearmanr not
+        def batched(x, y, axis=-1):
+            return stats.pearsonr(stats.rankdata(x, axis=axis), stats.rankdata(y, axis=axis), axis=axis).statistic
+
+        return stats.spearmanr, batched
     if method == "kendall":
-        return lambda x, y: stats.kendalltau(x, y)
+        return stats.kendalltau, lambda x, y, axis=-1: stats.kendalltau(x, y, axis=axis).statistic
     raise ValueError(f"unknown correlation method {method!r}; choose spearman or kendall")
 
 
@@ -151,7 +156,7 @@ def correlation(x: Sequence[float], y: Sequence[float], method: str = "spearman"
     jackknife breaks on the ties that rank data of a few agents are full of); resamples
     whose values are all tied have no coefficient and are left out (the reason says how many).
     """
-    test = _coefficient(method)
+    test, batched = _coefficient(method)
     xa, ya = np.asarray(x, dtype=np.float64).ravel(), np.asarray(y, dtype=np.float64).ravel()
     if xa.shape != ya.shape:
         raise ValueError(f"correlation: x and y differ in length ({xa.size} vs {ya.size})")
@@ -165,7 +170,7 @@ def correlation(x: Sequence[float], y: Sequence[float], method: str = "spearman"
             return Correlation(NAN, n=n, reason=f"constant {name}: the correlation is undefined", method=method)
     res = test(xa, ya)
     value, p = float(res.statistic), float(res.pvalue)
-    low, high, why = _interval((xa, ya), lambda a, b: test(a, b).statistic, paired=True, vectorized=False, seed=seed,
+    low, high, why = _interval((xa, ya), batched, paired=True, vectorized=True, seed=seed,
                                n_resamples=n_resamples, method="percentile", confidence=confidence,
                                drop_undefined=True)
     return Correlation(value, low, high, n=n, reason=why, pvalue=p, method=method)

@@ -45,8 +45,7 @@ def benchmark_command(
     """Run the paper's protocol: agents x oracle/RL-trained certificates x repetitions, with statistics."""
     from rich.table import Table
 
-    from certify.benchmark import CLI_COLUMNS, BenchmarkConfig, BenchmarkInterrupted, iter_env_tables, \
-        run_benchmark
+    from certify.benchmark import CLI_COLUMNS, BenchmarkConfig, BenchmarkInterrupted, iter_env_tables, run_benchmark
 
     if backend not in ("local", "ray"):
         fail(f"--backend {backend}: choose local or ray")
