@@ -504,57 +504,74 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _local_map(fn: Callable, units: Sequence, jobs: int) -> Iterator[Any]:
-    """Results of ``fn`` over ``units`` as they finish: in-process for one job, else a spawn process pool."""
-    if jobs <= 1 or len(units) <= 1:
-        for u in units:
-            yield fn(u)
-        return
-    import multiprocessing as mp
+class Backend:
+    """Runs units and yields their results in completion order; one pool or Ray instance for the whole run.
 
-    pool = mp.get_context("spawn").Pool(min(jobs, len(units)), initializer=_ignore_sigint)
-    try:
-        yield from pool.imap_unordered(fn, units)
-        pool.close()
-    except BaseException:
-        pool.terminate()
-        raise
-    finally:
-        pool.join()
+    ``local`` with one job runs in this process; with more, a spawn process pool whose workers
+    ignore Ctrl-C (the driver terminates them). ``ray`` starts a local instance of ``jobs`` CPUs
+    unless given an address (then the cluster's own resources; certify must be installed there and
+    the output folder shared). Use as a context manager.
+    """
 
+    def __init__(self, cfg: BenchmarkConfig):
+        self.kind, self.jobs, self.address = cfg.backend, cfg.jobs, cfg.ray_address
+        self._pool = None
+        self._ray = None
+        self._started_ray = False
 
-def _ray_map(fn: Callable, units: Sequence, jobs: int, address: str | None) -> Iterator[Any]:
-    """Results of ``fn`` over ``units`` as Ray tasks finish (a local instance of ``jobs`` CPUs unless ``address``)."""
-    try:
-        import ray
-    except ImportError:
-        raise CertifyError("--backend ray needs Ray: pip install 'certify[ray]'") from None
-    started = not ray.is_initialized()
-    if started:
-        env = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
-        kwargs = {"address": address} if address else {"num_cpus": jobs, "include_dashboard": False}
-        ray.init(log_to_driver=False, runtime_env=env, **kwargs)
-    task = ray.remote(num_cpus=1, max_retries=0)(fn)
-    pending = [task.remote(u) for u in units]
-    try:
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            for ref in done:
-                yield ray.get(ref)
-    except BaseException:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        raise
-    finally:
-        if started:
-            ray.shutdown()
+    def __enter__(self) -> Backend:
+        if self.kind == "ray":
+            try:
+                import ray
+            except ImportError:
+                raise CertifyError("--backend ray needs Ray: pip install 'certify[ray]'") from None
+            self._ray = ray
+            if not ray.is_initialized():
+                if self.address:
+                    ray.init(address=self.address, log_to_driver=False)
+                else:  # workers import certify from wherever this process does
+                    path = os.pathsep.join(p for p in [str(Path(__file__).resolve().parents[1]), *sys.path] if p)
+                    ray.init(num_cpus=self.jobs, include_dashboard=False, log_to_driver=False,
+                             runtime_env={"env_vars": {"PYTHONPATH": path}})
+                self._started_ray = True
+        elif self.jobs > 1:
+            import multiprocessing as mp
 
+            self._pool = mp.get_context("spawn").Pool(self.jobs, initializer=_ignore_sigint)
+        return self
 
-def run_units(fn: Callable, units: Sequence, cfg: BenchmarkConfig) -> Iterator[Any]:
-    """The backend's map (results in completion order)."""
-    if cfg.backend == "ray":
-        return _ray_map(fn, units, cfg.jobs, cfg.ray_address)
-    return _local_map(fn, units, cfg.jobs)
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self._pool is not None:
+            if exc_type is None:
+                self._pool.close()
+            else:
+                self._pool.terminate()
+            self._pool.join()
+        if self._started_ray:
+            self._ray.shutdown()
+
+    def map(self, fn: Callable, units: Sequence) -> Iterator[Any]:
+        if self._ray is not None:
+            yield from self._ray_map(fn, units)
+        elif self._pool is not None:
+            yield from self._pool.imap_unordered(fn, units)
+        else:
+            for u in units:
+                yield fn(u)
+
+    def _ray_map(self, fn: Callable, units: Sequence) -> Iterator[Any]:
+        ray = self._ray
+        task = ray.remote(num_cpus=1, max_retries=0)(fn)
+        pending = [task.remote(u) for u in units]
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                for ref in done:
+                    yield ray.get(ref)
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
 
 
 # --- the run ---------------------------------------------------------------------------------------------------
@@ -634,33 +651,34 @@ def run_benchmark(config: BenchmarkConfig, notify: Notify | None = None) -> Benc
     for e, s, k, r, fp in missing:
         by_unit[(e.env, e.name, r)].append((s, k, fp))
 
-    done = 0
-    in_flight = 0
+    state = {"done": 0, "in_flight": 0}  # shards written and units running now (the interrupt message)
     try:
-        oracle_paths: dict[tuple, str] = {}
-        if o_units:
-            say(f"phase 1: {len(o_units)} oracle-trained certificate(s) ({cfg.planner}, {cfg.oracle_episodes} "
-                "plan(s) per training task)")
-            in_flight = min(cfg.jobs, len(o_units))
-            for res in run_units(run_oracle_unit, o_units, cfg):
-                oracle_paths[(res["env"], res["kind"], res["repetition"])] = res["path"]
-        a_units = [AgentUnit(entry_of[(env, name)], r, repetition_seeds(cfg.seed, r), tuple(jobs),
-                             {k: oracle_paths[(env, k, r)] for s, k, _ in jobs if s == "oracle"},
-                             tasks[env], cfg.episodes, cfg.threshold, cfg.absorbing, cfg.plots, str(out))
-                   for (env, name, r), jobs in by_unit.items()]
-        if a_units:
-            say(f"phase 2: {len(a_units)} rollout unit(s) writing {len(missing)} shard(s) "
-                f"({cfg.backend} backend, {cfg.jobs} job(s))")
-            in_flight = min(cfg.jobs, len(a_units))
-            for k, rows in enumerate(run_units(run_agent_unit, a_units, cfg), start=1):
-                done += len(rows)
-                r0 = rows[0]
-                say(f"[{k}/{len(a_units)}] {r0['env']} {r0['agent']} rep {r0['repetition']}: " + ", ".join(
-                    f"{r['source']}-{r['kind']} " + ("no certificate" if r["status"] != "ok"
-                                                     else f"{r['test_violation_pct']:.2f} %") for r in rows))
-        in_flight = 0
+        with Backend(cfg) as backend:
+            oracle_paths: dict[tuple, str] = {}
+            if o_units:
+                say(f"phase 1: {len(o_units)} oracle-trained certificate(s) ({cfg.planner}, {cfg.oracle_episodes} "
+                    "plan(s) per training task)")
+                state["in_flight"] = min(cfg.jobs, len(o_units))
+                for res in backend.map(run_oracle_unit, o_units):
+                    oracle_paths[(res["env"], res["kind"], res["repetition"])] = res["path"]
+            a_units = [AgentUnit(entry_of[(env, name)], r, repetition_seeds(cfg.seed, r), tuple(jobs),
+                                 {k: oracle_paths[(env, k, r)] for s, k, _ in jobs if s == "oracle"},
+                                 tasks[env], cfg.episodes, cfg.threshold, cfg.absorbing, cfg.plots, str(out))
+                       for (env, name, r), jobs in by_unit.items()]
+            if a_units:
+                say(f"phase 2: {len(a_units)} rollout unit(s) writing {len(missing)} shard(s) "
+                    f"({cfg.backend} backend, {cfg.jobs} job(s))")
+                state["in_flight"] = min(cfg.jobs, len(a_units))
+                for k, rows in enumerate(backend.map(run_agent_unit, a_units), start=1):
+                    state["in_flight"] = min(cfg.jobs, len(a_units) - k)
+                    state["done"] += len(rows)
+                    r0 = rows[0]
+                    say(f"[{k}/{len(a_units)}] {r0['env']} {r0['agent']} rep {r0['repetition']}: " + ", ".join(
+                        f"{r['source']}-{r['kind']} " + ("no certificate" if r["status"] != "ok"
+                                                         else f"{r['test_violation_pct']:.2f} %") for r in rows))
     except KeyboardInterrupt:
-        raise BenchmarkInterrupted(skipped + done, in_flight, len(expected), out) from None
+        kept = sum(_read_shard(_shard_path(out, e.env, e.name, s, k, r), fp) is not None for e, s, k, r, fp in expected)
+        raise BenchmarkInterrupted(kept, state["in_flight"], len(expected), out) from None
 
     records = []
     for e, s, k, r, fp in expected:
