@@ -23,8 +23,19 @@ Policy = Callable[[np.ndarray], np.ndarray]
 
 A policy whose attribute ``observes_time`` is true is called ``policy(obs, steps)``
 instead, ``steps`` (n,) int being the steps each episode has taken so far (0 at
-its start state): for agents that observe elapsed time.
+its start state): for agents that observe elapsed time. A policy whose
+``observes_task`` is true also gets ``tasks=`` (n,) int, each episode's task index:
+for goal- or task-conditioned agents (``call_policy``).
 """
+
+
+def call_policy(policy: Policy, obs, steps: np.ndarray, tasks: np.ndarray) -> np.ndarray:
+    """``policy(obs)``, with the elapsed steps and the task indices for policies that declare they observe them."""
+    if getattr(policy, "observes_task", False):
+        return policy(obs, steps, tasks=tasks)
+    if getattr(policy, "observes_time", False):
+        return policy(obs, steps)
+    return policy(obs)
 
 
 class PolicyOutputError(ValueError):
@@ -76,8 +87,7 @@ def rollout(
             break
         s = states[idx, t]
         obs = model.observe(s)
-        # policies that declare ``observes_time`` also get the elapsed step count of each episode
-        a = policy(obs, np.full(idx.size, t)) if getattr(policy, "observes_time", False) else policy(obs)
+        a = call_policy(policy, obs, np.full(idx.size, t), task_of[idx])
         a = np.asarray(a, dtype=np.float64)
         if a.shape != (idx.size, model.action_dim):
             raise PolicyOutputError(

@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 
 from certify.envs.base import EnvModel
-from certify.rollout import PolicyOutputError, episode_layout
+from certify.rollout import PolicyOutputError, call_policy, episode_layout
 from certify.tasks import TaskFamily
 from certify.trajectories import Trajectory, TrajectorySet
 
@@ -55,7 +55,8 @@ def env_rollout(
     Args:
         model: the environment model (its ``env_id``, ``state_dim``, ``action_dim``, family).
         policy: batch policy over the env's observations (array or dict of arrays); a policy
-            whose ``observes_time`` is true is called ``policy(obs, steps)``.
+            whose ``observes_time`` is true is called ``policy(obs, steps)``, one whose ``observes_task``
+            is true also gets ``tasks=`` (``certify.rollout.call_policy``).
         task_indices, episodes, seed, starts, family, meta: as for ``certify.rollout.rollout``; the
             starts (given, or seeded by ``certify.tasks.start_states``) go to ``reset`` as ``options["state"]``.
         make_env: builds one environment (default ``gymnasium.make(model.env_id, **env_kwargs).unwrapped``).
@@ -111,7 +112,7 @@ def _run_chunk(pool, policy, model: EnvModel, tasks: dict, task_of: np.ndarray, 
     while active.any():
         idx = np.flatnonzero(active)
         batch = _batch_obs([obs[j] for j in idx])
-        a = policy(batch, np.full(idx.size, t)) if getattr(policy, "observes_time", False) else policy(batch)
+        a = call_policy(policy, batch, np.full(idx.size, t), task_of[idx])
         a = np.asarray(a, dtype=np.float64)
         if a.shape != (idx.size, model.action_dim):
             raise PolicyOutputError(f"policy returned actions of shape {a.shape} for {idx.size} observations; "

@@ -109,6 +109,9 @@ def sb3_state_policy(policy: Any, model: Any) -> nn.Sequential:
     if getattr(policy, "observes_time", False):
         raise ValueError("this agent observes the elapsed time: its action is not a function of the state, "
                          "so region verification cannot bound it")
+    if getattr(policy, "observes_task", False):
+        raise ValueError("this agent observes its task (task-relative coordinates or the task index): its layers "
+                         "are not a function of the state alone, so region verification cannot bound it")
     sb3 = _sb3_module(policy)
     layers: list[nn.Module] = []
     transform = getattr(policy, "transform", None)

@@ -101,6 +101,8 @@ def load_sb3_agent(spec: str, model: EnvModel, trust: bool = False, deterministi
                         f"NormalizeObservation) whose statistics the zip does not hold; it is checked as the bare "
                         f"network on raw observations (save the statistics as SB3 VecNormalize instead)")
     policy.transform, policy.normalizer, policy.deterministic = transform, normalizer, bool(deterministic)
+    if transform is not None and transform.relative:
+        policy.relative = model.family().relative
     files = {"agent": path} if vec_path is None else {"agent": path, "vecnormalize": vec_path}
     info = {
         "algorithm": algorithm.name,

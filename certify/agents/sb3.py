@@ -413,7 +413,9 @@ class SB3Policy:
 
     ``predict`` is the policy's (safe path) or the algorithm's (trusted path); both
     are SB3's own prediction code. ``observes_time`` tells ``certify.rollout`` to
-    pass the elapsed step count (for agents whose stored transform appends time).
+    pass the elapsed step count (for agents whose stored transform appends time),
+    ``observes_task`` to pass every observation's task index (transforms that use the
+    task: relative coordinates, ``relative`` being the family's map, or the task index).
     """
 
     predict: Any
@@ -422,26 +424,34 @@ class SB3Policy:
     deterministic: bool = True
     transform: ObservationTransform | None = None
     normalizer: ObservationNormalizer | None = None
+    relative: Any = None
 
     @property
     def observes_time(self) -> bool:
         return self.transform is not None and self.transform.uses_time
 
-    def agent_obs(self, obs: np.ndarray, steps: np.ndarray | int | None = None) -> np.ndarray:
-        """The observation the network sees, given the environment's (Dict observations pass as they are)."""
-        if isinstance(obs, dict):
+    @property
+    def observes_task(self) -> bool:
+        return self.transform is not None and self.transform.uses_task
+
+    def agent_obs(self, obs: np.ndarray, steps: np.ndarray | int | None = None,
+                  tasks: np.ndarray | None = None) -> np.ndarray:
+        """The observation the network sees, given the environment's (Dict observations pass as they are
+        unless the transform picks an entry)."""
+        if isinstance(obs, dict) and (self.transform is None or self.transform.key is None):
             if self.transform is not None or self.normalizer is not None:
                 raise AgentLoadError("observation transforms and vecnormalize apply to array observations only")
             return obs
-        o = np.asarray(obs, dtype=np.float32)
+        o = obs if isinstance(obs, dict) else np.asarray(obs, dtype=np.float32)
         if self.transform is not None:
-            o = self.transform(o, steps)
+            o = self.transform(o, steps, tasks, self.relative)
         if self.normalizer is not None:
             o = self.normalizer(o)
         return o
 
-    def __call__(self, obs: np.ndarray, steps: np.ndarray | int | None = None) -> np.ndarray:
-        actions, _ = self.predict(self.agent_obs(obs, steps), deterministic=self.deterministic)
+    def __call__(self, obs: np.ndarray, steps: np.ndarray | int | None = None,
+                 tasks: np.ndarray | None = None) -> np.ndarray:
+        actions, _ = self.predict(self.agent_obs(obs, steps, tasks), deterministic=self.deterministic)
         return np.asarray(actions)
 
 

@@ -8,8 +8,8 @@ one seeded generator; it ends like the gymnasium env's (terminated on goal entry
 or violation, truncated at the task's horizon) and resets automatically, with
 SB3's ``terminal_observation`` / ``TimeLimit.truncated`` conventions. Rewards are
 the model's ``reward`` (what the gymnasium env pays). An ``ObservationTransform``
-(see ``certify.agents.observations``), given the elapsed step count, is applied to
-every observation the agent sees.
+(see ``certify.agents.observations``), given the elapsed step count and the task
+index, is applied to every observation the agent sees.
 """
 
 from __future__ import annotations
@@ -52,9 +52,9 @@ class TaskFamilyVecEnv(VecEnv):
         self._actions = np.zeros((n_envs, model.action_dim))
 
     # --- episodes -------------------------------------------------------------
-    def _observe(self, states: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    def _observe(self, states: np.ndarray, steps: np.ndarray, tasks: np.ndarray) -> np.ndarray:
         obs = self.model.observe(states)
-        return obs if self.transform is None else self.transform(obs, steps)
+        return obs if self.transform is None else self.transform(obs, steps, tasks, self.family.relative)
 
     def _start(self, envs: np.ndarray) -> None:
         """Draw a task and a start state for each env in ``envs``."""
@@ -79,7 +79,7 @@ class TaskFamilyVecEnv(VecEnv):
             self.rng = np.random.default_rng(self._seeds[0])
         self._reset_seeds()
         self._start(np.arange(self.num_envs))
-        return self._observe(self.states, self.t)
+        return self._observe(self.states, self.t, self.task_of)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1)
@@ -97,7 +97,7 @@ class TaskFamilyVecEnv(VecEnv):
         terminated = success | violated
         truncated = ~terminated & (self.t >= self.horizon)
         done = terminated | truncated
-        obs = self._observe(s1, self.t)
+        obs = self._observe(s1, self.t, self.task_of)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         ended = np.flatnonzero(done)
         for k in ended:
@@ -109,7 +109,7 @@ class TaskFamilyVecEnv(VecEnv):
             }
         if ended.size:
             self._start(ended)
-            obs[ended] = self._observe(self.states[ended], self.t[ended])
+            obs[ended] = self._observe(self.states[ended], self.t[ended], self.task_of[ended])
         return obs, reward.astype(np.float32), done, infos
 
     # --- VecEnv plumbing (there are no sub-environments) ------------------------
