@@ -517,10 +517,15 @@ def shipped_agents(env: str | None = None, folder: Path | None = None) -> list[P
 
 
 def demo_agents(env: str, planner: str = "casadi", notify: Notify | None = None) -> list[str]:
-    """The agent specs the demo checks: the shipped agents of ``env`` (else its scripted baselines), the oracle."""
+    """The agent specs the demo checks: the shipped agents of ``env`` the manifest marks ``demo`` (all shipped
+    agents of ``env`` if it marks none; else its scripted baselines), then the oracle."""
+    from certify.agents.shipped import manifest
     from certify.policies import scripted_names
 
-    specs = [str(p) for p in shipped_agents(env)]
+    shipped = shipped_agents(env)
+    marked = manifest()
+    picked = [p for p in shipped if marked.get(p.stem, {}).get("demo")]
+    specs = [str(p) for p in picked or shipped]
     if not specs:  # no trained agents shipped for this env: its scripted baselines stand in
         specs = [f"scripted:{n}" for n in scripted_names(env) if n != "random"]
         _say(notify, f"no shipped demo agents for {env!r} in certify/agents/shipped/: checking scripted baselines "

@@ -20,9 +20,10 @@ from pathlib import Path
 
 import certify
 from certify.agents import load_agent
+from certify.agents.shipped import resolve
 from certify.evaluation import OracleCertificateConfig, check_trajectories, oracle_certificate
 
-AGENT = Path(__file__).resolve().parent / "agents" / "ppo_clip_x.zip"
+AGENT = Path(resolve("shipped:ppo_clip_x"))  # a demo agent shipped with certify (package data)
 
 
 def main() -> None:

@@ -431,7 +431,7 @@ def test_rollout_cli_agent_options(zips, tmp_path, capsys):
         assert needle in err and len(err.splitlines()) == 1, (argv, err)
 
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "agents"
+EXAMPLES = Path(__file__).resolve().parents[1] / "certify" / "agents" / "shipped"
 
 
 @pytest.mark.parametrize("name, observes_time", [("ppo_clip_x", False), ("ppo_time", True)])

@@ -17,7 +17,7 @@ def test_compare_keeps_agents_whose_names_collide_apart(tmp_path, cert_path):
     """Two zips with the same file name: both agents appear in the scores (figure, summary, report)."""
     for d, zip_name in (("a", "ppo_clip_x.zip"), ("b", "ppo_time.zip")):
         (tmp_path / d).mkdir()
-        shutil.copy(ROOT / "examples" / "agents" / zip_name, tmp_path / d / "ppo.zip")
+        shutil.copy(ROOT / "certify" / "agents" / "shipped" / zip_name, tmp_path / d / "ppo.zip")
     out = tmp_path / "cmp"
     code = main(["compare", "--agent", str(tmp_path / "a" / "ppo.zip"), "--agent", str(tmp_path / "b" / "ppo.zip"),
                  "--certificate", str(cert_path), "--tasks", "4-5", "--episodes", "1", "-o", str(out), "-q"])
@@ -36,7 +36,7 @@ def test_stochastic_agent_rollout_does_not_depend_on_progress_display(parking):
     """The CLI passes a progress callback only on a terminal: the trajectories must not change with it."""
     from certify.agents import load_agent
 
-    spec = str(ROOT / "examples" / "agents" / "ppo_time.zip")
+    spec = str(ROOT / "certify" / "agents" / "shipped" / "ppo_time.zip")
     plain = load_agent(spec, parking, deterministic=False).rollout(parking, [5, 6, 7], episodes=2, seed=0)
     calls = []
     shown = load_agent(spec, parking, deterministic=False).rollout(parking, [5, 6, 7], episodes=2, seed=0,
@@ -191,7 +191,7 @@ def test_figure_2_legend_names_a_certificate_the_first_agent_lacks(tmp_path, mon
 
 def test_verify_box_of_the_wrong_dimension_is_one_line_exit_2(tmp_path, cert_path, capsys):
     rc = main(["verify", "--certificate", str(cert_path), "--region", "box:1,2/3,4", "--agent",
-               str(ROOT / "examples" / "agents" / "ppo_clip_x.zip"), "--tasks", "5", "-o", str(tmp_path / "v")])
+               str(ROOT / "certify" / "agents" / "shipped" / "ppo_clip_x.zip"), "--tasks", "5", "-o", str(tmp_path / "v")])
     err = capsys.readouterr().err
     assert rc == 2 and "4 numbers" in err and len(err.strip().splitlines()) == 1, err
 
@@ -236,7 +236,7 @@ def test_agent_zip_with_a_non_string_space_type_is_refused_cleanly(tmp_path, par
     from certify.agents import load_agent
     from certify.agents.errors import AgentLoadError
 
-    src = ROOT / "examples" / "agents" / "ppo_clip_x.zip"
+    src = ROOT / "certify" / "agents" / "shipped" / "ppo_clip_x.zip"
     with zipfile.ZipFile(src) as z:
         members = {n: z.read(n) for n in z.namelist()}
     data = json.loads(members["data"])

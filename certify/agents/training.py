@@ -198,6 +198,9 @@ class Variant:
 
 
 _AGGREGATE = ARSConfig(eval_tasks="all")
+# Fetch's simulator is slow (~1.3k steps/s): fewer directions and larger steps, so that ~40 updates suffice for
+# a linear policy whose useful gains are of order one (relative coordinates are of order one)
+_FETCH_ARS = {"n_delta": 4, "learning_rate": 0.1, "delta_std": 0.1}
 
 VARIANTS: dict[tuple[str, str, str], Variant] = {
     ("parking", "ppo", "clip-x"): Variant(
@@ -223,11 +226,12 @@ VARIANTS: dict[tuple[str, str, str], Variant] = {
     ("reacher", "ars", "aggregate"): Variant("ARS + reward aggregation, linear policy on the scaled observation",
                                              scaled_observation, _AGGREGATE, 100_000),
     ("fetch", "sac", "her"): Variant("stock SB3 SAC + HER, MultiInputPolicy on FetchReach-v4's Dict spaces",
-                                     stock_observation, SACConfig(), 10_000),
+                                     stock_observation, SACConfig(), 25_000),
     ("fetch", "ars", "goal"): Variant("ARS + goal conditioning: linear policy on the gripper's position relative to "
-                                      "its task's goal", relative_observation, _AGGREGATE, 30_000),
+                                      "its task's goal", relative_observation,
+                                      ARSConfig(eval_tasks="all", **_FETCH_ARS), 60_000),
     ("fetch", "ars", "linear"): Variant("ARS, linear policy on the gripper state alone (does not see the goal)",
-                                        scaled_observation, ARSConfig(), 30_000),
+                                        scaled_observation, ARSConfig(eval_tasks="all", **_FETCH_ARS), 60_000),
 }
 
 
@@ -269,16 +273,17 @@ def task_slots_vec_env(model: EnvModel, transform: ObservationTransform | None, 
     return TaskSlots(model, family.train_indices, n_envs=family.n_train, seed=seed, transform=transform)
 
 
-def training_tasks_env(model: EnvModel, transform: ObservationTransform | None, seed: int, slot: int | None = None):
+def training_tasks_env(model: EnvModel, transform: ObservationTransform | None, seed: int, slot: int | None = None,
+                       **env_kwargs):
     """The gymnasium env on training tasks (drawn per episode, or always training task ``slot``), the agent's
-    transform applied: for simulator environments (Fetch)."""
+    transform applied: for simulator environments (Fetch). ``env_kwargs`` go to ``gymnasium.make``."""
     import gymnasium as gym
 
     family = model.family()
 
     class TrainingTasksEnv(gym.Wrapper):
         def __init__(self):
-            super().__init__(gym.make(model.env_id).unwrapped)
+            super().__init__(gym.make(model.env_id, **env_kwargs).unwrapped)
             self.rng = np.random.default_rng(seed)
             self.task = 0
             self.steps = 0
@@ -360,7 +365,10 @@ def _make_algorithm(model: EnvModel, algo: str, spec: Variant, transform: Observ
         every = cfg.eval_tasks == "all"
         if model.needs_simulator:
             slots = range(family.n_train) if every else [None]
-            env = DummyVecEnv([lambda j=j, k=k: training_tasks_env(model, transform, seed + 1000 * (j + 1), k)
+            # the stock sparse reward (-1 per step) gives every small perturbation of a zero policy the same
+            # return, so ARS would never move: it is scored on the env's dense reward (-distance) instead
+            env = DummyVecEnv([lambda j=j, k=k: training_tasks_env(model, transform, seed + 1000 * (j + 1), k,
+                                                                   reward_type="dense")
                                for j, k in enumerate(slots)])
         elif every:
             env = task_slots_vec_env(model, transform, seed)

@@ -1,0 +1,51 @@
+"""``certify agents``: the agents shipped with certify (``shipped:NAME``), with how they were made and measured."""
+
+from __future__ import annotations
+
+import json
+
+import typer
+
+from certify.cli.common import console
+
+
+def agents_command(
+    env: str | None = typer.Option(None, "--env", help="only the agents trained on this environment"),
+    as_json: bool = typer.Option(False, "--json", help="print the manifest entries as JSON"),
+) -> None:
+    """List the shipped agents: environment, algorithm, variant, measured training and test success."""
+    from rich.table import Table
+
+    from certify.agents.shipped import FOLDER, manifest, read_member
+    from certify.evaluation import shipped_agents
+
+    entries = manifest()
+    rows = []
+    for path in shipped_agents(env):
+        training = (read_member(path) or {}).get("training") or {}
+        entry = entries.get(path.stem, {})
+        rows.append({"name": path.stem, "env": training.get("env"), "algo": training.get("algo"),
+                     "variant": training.get("variant"), "seed": training.get("seed"),
+                     "timesteps": training.get("timesteps"), "train_success": entry.get("train_success"),
+                     "test_success": entry.get("test_success"), "failing_test_tasks": entry.get("failing_test_tasks"),
+                     "reproduce": entry.get("reproduce"), "description": entry.get("description"),
+                     "path": str(path)})
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+
+    def pct(v) -> str:
+        return "?" if v is None else f"{100 * v:.0f} %"
+
+    table = Table(title=f"shipped agents ({FOLDER}); use as --agent shipped:NAME")
+    for col in ("name", "env", "algo", "variant", "train", "test", "failing test tasks"):
+        table.add_column(col, no_wrap=col in ("name",))
+    for r in rows:
+        failing = r["failing_test_tasks"]
+        table.add_row(r["name"], str(r["env"]), str(r["algo"]), str(r["variant"]), pct(r["train_success"]),
+                      pct(r["test_success"]), "?" if failing is None else (",".join(map(str, failing)) or "none"))
+    console.print(table)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("agents")(agents_command)
