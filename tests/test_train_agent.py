@@ -1,4 +1,4 @@
-"""``certify train-agent`` variants: transforms from the env, the task through the rollout, ARS / SAC zips, shipped agents."""
+"""``certify train-agent`` variants: env-built transforms, the task through the rollout, ARS and SAC zips."""
 
 import importlib.util
 import json

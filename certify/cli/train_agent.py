@@ -1,4 +1,4 @@
-"""``certify train-agent``: train an agent variant (SB3 PPO, sb3-contrib ARS, SB3 SAC + HER) on an env's training tasks."""
+"""``certify train-agent``: train an agent variant (SB3 PPO, sb3-contrib ARS, SB3 SAC + HER) on training tasks."""
 
 from __future__ import annotations
 
