@@ -138,7 +138,7 @@ class BenchmarkConfig:
         preset = QUICK if self.quick else FULL
         filled = {k: getattr(self, k) if getattr(self, k) is not None else v for k, v in preset.items()}
         envs = tuple(dict.fromkeys(e for name in self.envs for e in (ENVS if name == "all" else (name,))))
-        cfg = replace(self, out_dir=Path(self.out_dir), envs=envs, **filled)
+        cfg = replace(self, out_dir=Path(self.out_dir).resolve(), envs=envs, **filled)
         if not envs:
             raise CertifyError("no environment to benchmark")
         for name in ("repetitions", "episodes", "oracle_episodes", "jobs"):
@@ -227,7 +227,8 @@ def plan_agents(cfg: BenchmarkConfig, notify: Notify | None = None) -> list[Agen
     from certify.envs import make_model
     from certify.reports import safe_name
 
-    given = [resolve_spec(s) for s in cfg.agents]
+    # files by absolute path: workers (a process pool, Ray) may start in another folder
+    given = [str(Path(p).resolve()) if Path(p).is_file() else p for p in (resolve_spec(s) for s in cfg.agents)]
     dup = sorted({s for s in given if given.count(s) > 1})
     if dup:
         raise CertifyError(f"--agent given twice: {', '.join(dup)}")

@@ -37,14 +37,27 @@ def agents_command(
     def pct(v) -> str:
         return "?" if v is None else f"{100 * v:.0f} %"
 
-    table = Table(title=f"shipped agents ({FOLDER}); use as --agent shipped:NAME")
+    table = Table(title=f"shipped agents ({FOLDER.name}/ in certify.agents); use as --agent shipped:NAME")
     for col in ("name", "env", "algo", "variant", "train", "test", "failing test tasks"):
         table.add_column(col, no_wrap=col in ("name",))
     for r in rows:
         failing = r["failing_test_tasks"]
         table.add_row(r["name"], str(r["env"]), str(r["algo"]), str(r["variant"]), pct(r["train_success"]),
-                      pct(r["test_success"]), "?" if failing is None else (",".join(map(str, failing)) or "none"))
+                      pct(r["test_success"]), "?" if failing is None else ranges(failing))
     console.print(table)
+
+
+def ranges(indices) -> str:
+    """[4, 5, 6, 8] -> "4-6,8"; [] -> "none"."""
+    out, run = [], []
+    for i in sorted(int(v) for v in indices):
+        if run and i != run[-1] + 1:
+            out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+            run = []
+        run.append(i)
+    if run:
+        out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+    return ",".join(out) or "none"
 
 
 def register(app: typer.Typer) -> None:
