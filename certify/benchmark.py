@@ -1041,8 +1041,8 @@ def auroc_line(est: dict) -> str:
     return f"{est['value']:.2f} ({est['n']} trajectories, p = {est['pvalue']:.2g})"
 
 
-CLI_COLUMNS = ["agent", "cert.", "violation % [CI]", "passed", "solved", "success %"]
-"""The CLI's shorter table (summary.md has every column)."""
+CLI_COLUMNS = ["agent", "cert", "viol %", "95% CI", "passed", "solved", "succ %"]
+"""The CLI's shorter table (summary.md has every column, with intervals everywhere)."""
 
 
 def iter_env_tables(result: BenchmarkResult) -> Iterable[tuple[str, list[list[str]], list[str]]]:
@@ -1050,9 +1050,17 @@ def iter_env_tables(result: BenchmarkResult) -> Iterable[tuple[str, list[list[st
     one_kind = len(result.config.certificate_kinds) == 1
     for env in result.config.envs:
         rows = []
-        for row in summary_rows(result.statistics, env):
-            cert = row[1].split("-", 1)[0] if one_kind else row[1]
-            rows.append([row[0], cert, row[2], row[3].replace(" / ", "/"), row[4].replace(" / ", "/"), row[5]])
+        for r in result.statistics["per_agent"]:
+            if r["env"] != env:
+                continue
+            cert = r["source"] if one_kind else f"{r['source']}-{r['kind']}"
+            n = r["test_tasks"]
+            v = r["test_violation_pct"]
+            ci = "" if v["low"] is None else f"[{v['low']:.1f}, {v['high']:.1f}]"
+            rows.append([r["agent"] + ("*" if r["star"] else ""), cert, _fmt({"value": v["value"]}, 1), ci,
+                         f"{_fmt({'value': r['test_tasks_passed']['value']}, 1)}/{n}",
+                         f"{_fmt({'value': r['test_tasks_solved']['value']}, 1)}/{n}",
+                         _fmt({"value": r["test_success"]["value"]}, 0, 100.0)])
         lines = [f"{cert}: {rq1_line(s['rq1'])}; AUROC {auroc_line(s['auroc'])}"
                  for cert, s in result.statistics["per_env"][env].items()]
         yield env, rows, lines

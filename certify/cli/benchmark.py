@@ -43,6 +43,7 @@ def benchmark_command(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
 ) -> None:
     """Run the paper's protocol: agents x oracle/RL-trained certificates x repetitions, with statistics."""
+    from rich import box
     from rich.table import Table
 
     from certify.benchmark import CLI_COLUMNS, BenchmarkConfig, BenchmarkInterrupted, iter_env_tables, run_benchmark
@@ -63,14 +64,20 @@ def benchmark_command(
         raise typer.Exit(130) from None
     cfg = result.config
     for env_name, rows, lines in iter_env_tables(result):
-        table = Table(title=f"{env_name}: {cfg.repetitions} repetitions, mean [95 % CI] (* failed training tasks)")
+        table = Table(title=f"{env_name}: test tasks, mean over {cfg.repetitions} repetitions (* failed training tasks)",
+                      box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True)
         for col in CLI_COLUMNS:
-            table.add_column(col, justify="left" if col in ("agent", "cert.") else "right", no_wrap=True)
+            table.add_column(col, justify="left" if col in ("agent", "cert") else "right", no_wrap=True)
         for row in rows:
             table.add_row(*row)
         console.print(table)
         for line in lines:
             console.print(f"  {line}", highlight=False)
+    if len(cfg.envs) > 1:
+        from certify.benchmark import rq1_line
+
+        for cert, pooled in result.statistics["pooled"].items():
+            console.print(f"all environments, {cert}: {rq1_line(pooled)}", highlight=False)
     console.print(f"{result.computed} shard(s) computed, {result.skipped} reused, {result.seconds:.1f} s; wrote "
                   f"{output}/ (benchmark.json, runs.parquet, summary.md, figures/, shards/, runs/)")
 
