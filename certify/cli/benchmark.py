@@ -46,7 +46,14 @@ def benchmark_command(
     from rich import box
     from rich.table import Table
 
-    from certify.benchmark import CLI_COLUMNS, BenchmarkConfig, BenchmarkInterrupted, iter_env_tables, run_benchmark
+    from certify.benchmark import (
+        CLI_COLUMNS,
+        BenchmarkConfig,
+        BenchmarkInterrupted,
+        iter_env_tables,
+        rq1_line,
+        run_benchmark,
+    )
 
     if backend not in ("local", "ray"):
         fail(f"--backend {backend}: choose local or ray")
@@ -64,7 +71,8 @@ def benchmark_command(
         raise typer.Exit(130) from None
     cfg = result.config
     for env_name, rows, lines in iter_env_tables(result):
-        table = Table(title=f"{env_name}: test tasks, mean over {cfg.repetitions} repetitions (* failed training tasks)",
+        title = f"{env_name}: test tasks, mean over {cfg.repetitions} repetitions (* failed training tasks)"
+        table = Table(title=title,
                       box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True)
         for col in CLI_COLUMNS:
             table.add_column(col, justify="left" if col in ("agent", "cert") else "right", no_wrap=True)
@@ -74,8 +82,6 @@ def benchmark_command(
         for line in lines:
             console.print(f"  {line}", highlight=False)
     if len(cfg.envs) > 1:
-        from certify.benchmark import rq1_line
-
         for cert, pooled in result.statistics["pooled"].items():
             console.print(f"all environments, {cert}: {rq1_line(pooled)}", highlight=False)
     console.print(f"{result.computed} shard(s) computed, {result.skipped} reused, {result.seconds:.1f} s; wrote "
