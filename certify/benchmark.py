@@ -860,7 +860,7 @@ def figure_bars(rows: Sequence[dict], stem: Path, threshold: float, title: str) 
 def figure_rq1(rows: Sequence[dict], stem: Path, corr: dict, title: str) -> list[Path]:
     """RQ1: each agent's mean test violation % against its mean test success (95 % intervals both ways)."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(5.5, 4.2))
+    fig, ax = plt.subplots(figsize=(8.0 if len(rows) > 6 else 5.5, 4.2))
     for r in rows:
         x, y = r["test_violation_pct"]["value"], r["test_success"]["value"]
         if x is None or y is None:
@@ -877,8 +877,8 @@ def figure_rq1(rows: Sequence[dict], stem: Path, corr: dict, title: str) -> list
     ax.set_xlabel("test violation % (mean, 95 % CI)")
     ax.set_ylabel("test trajectories solved % (mean, 95 % CI)")
     ax.set_ylim(-5, 105)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7, loc="best")
+    if ax.get_legend_handles_labels()[0]:  # beside the axes: the points must stay visible
+        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     fig.tight_layout()
     files = _save(fig, stem)
     plt.close(fig)

@@ -394,7 +394,8 @@ def _make_algorithm(model: EnvModel, algo: str, spec: Variant, transform: Observ
 
 
 def _drop_optimizer_state(agent) -> None:
-    """Fresh optimizers (no moment estimates) before saving: predictions do not need them; they are most of a zip.
+    """Fresh optimizers (no moment estimates) and no last observation before saving: predictions need neither,
+    and optimizer state is most of a zip.
 
     The zip still loads with plain ``ALGO.load``.
     """
@@ -406,6 +407,9 @@ def _drop_optimizer_state(agent) -> None:
     opt = getattr(agent, "ent_coef_optimizer", None)
     if opt is not None:
         agent.ent_coef_optimizer = type(opt)([agent.log_ent_coef], **opt.defaults)
+    # SB3's off-policy loop keeps the last raw observation even without VecNormalize; saved, it reads as a sign
+    # of normalized training (certify's loader warns), and predictions never use it
+    agent._last_original_obs = None
 
 
 def train(model: EnvModel, variant: str, seed: int, timesteps: int | None, output: str | os.PathLike,
