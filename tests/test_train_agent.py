@@ -123,3 +123,12 @@ def test_every_shipped_agent_is_a_registered_variant_with_a_reproduce_command():
         argv = shlex.split(entries[path.stem]["reproduce"])
         assert argv[:2] == ["certify", "train-agent"] and argv[argv.index("--variant") + 1] == training["variant"]
         assert argv[argv.index("--env") + 1] == training["env"]
+
+
+def test_agents_command_lists_the_shipped_agents(capsys):
+    assert main(["agents"]) == 0
+    out = capsys.readouterr().out
+    assert "ppo_clip_x" in out and "shipped:NAME" in out
+    assert main(["agents", "--env", "fetch", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert rows and {r["env"] for r in rows} == {"fetch"} and all(r["reproduce"] for r in rows)
