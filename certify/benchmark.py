@@ -48,7 +48,6 @@ import hashlib
 import json
 import math
 import os
-import shutil
 import signal
 import sys
 import time
@@ -906,16 +905,13 @@ def draw_figures(cfg: BenchmarkConfig, records: Sequence[Record], stats: dict) -
         rs = [r for r in rows if f"{r['source']}-{r['kind']}" == main]
         figures[f"rq1_{env}"] = figure_rq1(rs, folder / f"rq1_{env}", stats["per_env"][env][main]["rq1"],
                                            f"{label} ({main} certificate)")
-        # Figures 4-6: one agent's certificate values (repetition 0, the check's own plot) and the loss band
+        # Figures 4-6: one agent's certificate values (repetition 0, checked again from its files) and the loss band
         env_records = [r for r in records if r.env == env and f"{r.source}-{r.kind}" == main]
         shown = pick_agent(env_records)
         if shown is not None and shown.check_dir:
-            src = [cfg.out_dir / shown.check_dir / f"certificate_values.{ext}" for ext in ("png", "svg")]
-            if all(p.is_file() for p in src):
-                dst = [folder / f"values_{env}.{ext}" for ext in ("png", "svg")]
-                for s, d in zip(src, dst, strict=True):
-                    shutil.copyfile(s, d)
-                figures[f"values_{env}"] = dst
+            drawn = plot_values(cfg, shown, folder / f"values_{env}", label)
+            if drawn:
+                figures[f"values_{env}"] = drawn
         losses = _losses(env_records, main)
         if losses:
             figures[f"loss_{env}"] = plot_training_loss(
@@ -929,9 +925,44 @@ def draw_figures(cfg: BenchmarkConfig, records: Sequence[Record], stats: dict) -
 
 
 def pick_agent(records: Sequence[Record]) -> Record | None:
-    """The repetition-0 record of the agent Figures 4-6 show: the first agent whose check ran."""
-    rep0 = [r for r in records if r.repetition == 0 and r.status == "ok"]
-    return rep0[0] if rep0 else None
+    """The repetition-0 record of the agent Figures 4-6 show: the best generalizing one (the paper shows such
+    agents): highest mean test success, then lowest mean test violation %, among agents whose checks ran."""
+    ok = [r for r in records if r.status == "ok"]
+    if not ok:
+        return None
+    by_agent: dict[str, list[Record]] = defaultdict(list)
+    for r in ok:
+        by_agent[r.agent].append(r)
+
+    def rank(agent: str) -> tuple[float, float]:
+        rs = by_agent[agent]
+        return (-float(np.mean([r.test_success for r in rs])), float(np.mean([r.test_violation_pct for r in rs])))
+
+    best = min(by_agent, key=rank)
+    rep0 = [r for r in by_agent[best] if r.repetition == 0]
+    return rep0[0] if rep0 else by_agent[best][0]
+
+
+def plot_values(cfg: BenchmarkConfig, record: Record, stem: Path, label: str) -> list[Path]:
+    """Figure 4/5/6 left: the certificate along one check's trajectories, checked again from its saved files."""
+    from certify.envs import make_model
+    from certify.evaluation import load_certificate_file
+    from certify.plots import plot_certificate_values
+    from certify.trajectories import TrajectorySet
+    from verifiers.empirical import check
+
+    folder = cfg.out_dir / record.check_dir
+    try:
+        report = json.loads((folder / "report.json").read_text())
+        cert = load_certificate_file(report["certificate"]["path"])
+        ts = TrajectorySet.load(folder.parent / "trajectories.npz")
+    except (OSError, KeyError, ValueError, CertifyError):
+        return []
+    result = check(cert, ts, cert.family, threshold=cfg.threshold,
+                   unsafe=make_model(record.env).violates if cfg.absorbing else None)
+    title = (f"{label}: {record.agent}, {record.source}-{record.kind} certificate, repetition {record.repetition}: "
+             f"{result.violation_pct:.2f} % violations")
+    return plot_certificate_values(result, stem, title=title)
 
 
 def _losses(records: Sequence[Record], main: str) -> list[list[float]]:
