@@ -8,7 +8,8 @@ Agent specs (the ``--agent`` argument):
 - ``module:function`` or ``path.py:function``: a batch policy or a factory taking
   the env model (``certify.agents.callables``);
 - ``oracle:NAME``: a planner of the ``planners`` registry (``casadi``, ``ompl``);
-- ``scripted:NAME``: a scripted policy of ``certify.policies`` (``path-follower``, ``random``).
+- ``scripted:NAME``: a scripted policy of ``certify.policies`` (``path-follower``, ``random``);
+- ``shipped:NAME``: an agent shipped with certify (``certify.agents.shipped``; ``certify agents`` lists them).
 """
 
 from __future__ import annotations
@@ -101,6 +102,8 @@ def load_sb3_agent(spec: str, model: EnvModel, trust: bool = False, deterministi
                         f"NormalizeObservation) whose statistics the zip does not hold; it is checked as the bare "
                         f"network on raw observations (save the statistics as SB3 VecNormalize instead)")
     policy.transform, policy.normalizer, policy.deterministic = transform, normalizer, bool(deterministic)
+    if transform is not None and transform.relative:
+        policy.relative = model.family().relative
     files = {"agent": path} if vec_path is None else {"agent": path, "vecnormalize": vec_path}
     info = {
         "algorithm": algorithm.name,
@@ -163,9 +166,18 @@ def load_oracle_agent(spec: str, model: EnvModel, trust: bool = False, determini
     return agent
 
 
+def load_shipped_agent(spec: str, model: EnvModel, trust: bool = False, deterministic: bool = True,
+                       algo: str | None = None) -> PolicyAgent:
+    """``shipped:NAME``: a zip shipped with certify (``certify.agents.shipped``), loaded like any SB3 zip."""
+    from certify.agents import shipped
+
+    return load_sb3_agent(shipped.resolve(spec), model, trust=trust, deterministic=deterministic, algo=algo)
+
+
 Loader = Callable[..., Agent]
 
-PREFIXES: dict[str, Loader] = {"oracle": load_oracle_agent, "scripted": load_scripted_agent}
+PREFIXES: dict[str, Loader] = {"oracle": load_oracle_agent, "scripted": load_scripted_agent,
+                               "shipped": load_shipped_agent}
 """Agent specs ``PREFIX:NAME`` and their loaders."""
 
 
