@@ -255,3 +255,17 @@ def test_input_files_name_the_zip_and_its_vecnormalize(logs, parking):
     assert agent.input_files() == {"agent": run / f"{ENV}.zip", "vecnormalize": run / ENV / "vecnormalize.pkl"}
     assert load_agent("scripted:path-follower", parking).input_files() == {}
     assert run_params(run / f"{ENV}.zip").algo == "ppo"
+
+
+def test_an_off_policy_zip_without_vecnormalize_gets_no_normalization_warning(tmp_path, parking):
+    """SB3's off-policy loop stores _last_original_obs whether or not VecNormalize ran: no evidence there."""
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    from certify.agents import load_agent
+
+    sac = SAC("MlpPolicy", gym.make("certify/Parking-v0"), learning_starts=10, buffer_size=200,
+              policy_kwargs=dict(net_arch=[8]), seed=0, device="cpu")
+    sac.learn(40)
+    sac.save(tmp_path / "sac.zip")
+    assert not any("normaliz" in w for w in load_agent(str(tmp_path / "sac.zip"), parking).warnings)

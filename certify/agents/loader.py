@@ -39,12 +39,17 @@ def seeded_torch(seed: int) -> Iterator[None]:
         yield
 
 
-def _normalization_evidence(z_data: dict, params: ZooParams | None) -> str | None:
+OFF_POLICY = {"sac", "td3", "ddpg", "tqc", "crossq", "dqn", "qrdqn"}
+"""SB3 / sb3-contrib algorithms whose replay loop sets ``_last_original_obs`` with or without VecNormalize."""
+
+
+def _normalization_evidence(z_data: dict, params: ZooParams | None, algorithm: str) -> str | None:
     """Why the agent looks trained on normalized observations (None if nothing says so)."""
     if params is not None and params.normalize:
         return f"rl-zoo's {params.folder / 'config.yml'} says normalize"
-    # SB3 keeps the un-normalized observation only when training ran under VecNormalize
-    if z_data.get("_last_original_obs") not in (None, "None"):
+    # on-policy algorithms keep the un-normalized observation only when training ran under VecNormalize
+    # (base_class._setup_learn); off-policy ones store it at every step regardless, so it says nothing there
+    if algorithm.lower() not in OFF_POLICY and z_data.get("_last_original_obs") not in (None, "None"):
         return "its data records un-normalized observations (_last_original_obs), as SB3 does under VecNormalize"
     return None
 
@@ -90,7 +95,7 @@ def load_sb3_agent(spec: str, model: EnvModel, trust: bool = False, deterministi
                                  f"observations of shape {policy.observation_space.shape}")
     warnings: list[str] = []
     params = run_params(path, model.env_id)
-    evidence = _normalization_evidence(z.data, params) if normalizer is None else None
+    evidence = _normalization_evidence(z.data, params, algorithm.name) if normalizer is None else None
     if evidence is not None:
         looked = [path.parent / "vecnormalize.pkl", path.parent / env_folder_name(model.env_id) / "vecnormalize.pkl"]
         warnings.append(f"agent {path.name} looks trained on normalized observations ({evidence}), but no "
