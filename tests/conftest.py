@@ -20,17 +20,6 @@ def parking_family(parking):
 
 
 @pytest.fixture(scope="session")
-def model(parking):
-    """The default Car-Parking model (the name the certificate, checker and planner tests use)."""
-    return parking
-
-
-@pytest.fixture(scope="session")
-def family(parking_family):
-    return parking_family
-
-
-@pytest.fixture(scope="session")
 def follower_set(parking):
     """Path-follower rollouts: 2 episodes on each of tasks 0..7 (all solve)."""
     from certify.policies import ParkingPathFollower

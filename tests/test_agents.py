@@ -482,3 +482,56 @@ def test_goal_conditioned_her_agent_loads_safely_and_runs_in_the_simulator(tmp_p
     # a Dict agent does not fit Car-Parking: one message with both spaces
     with pytest.raises(AgentSpaceError, match="agent observation space Dict"):
         load_agent(str(path), certify.make_model("parking"))
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_stochastic_agent_rollout_does_not_depend_on_progress_display(parking):
+    """The CLI passes a progress callback only on a terminal: the trajectories must not change with it."""
+    from certify.agents import load_agent
+
+    spec = str(ROOT / "certify" / "agents" / "shipped" / "ppo_time.zip")
+    plain = load_agent(spec, parking, deterministic=False).rollout(parking, [5, 6, 7], episodes=2, seed=0)
+    calls = []
+    shown = load_agent(spec, parking, deterministic=False).rollout(parking, [5, 6, 7], episodes=2, seed=0,
+                                                                    progress=calls.append)
+    assert calls and calls[-1] == 6 and calls == sorted(calls)
+    assert np.array_equal(plain.lengths, shown.lengths)
+    assert np.array_equal(plain.states, shown.states) and np.array_equal(plain.actions, shown.actions)
+
+
+def test_scripted_random_agent_follows_the_rollout_seed(parking):
+    """--agent scripted:random --seed S: the actions depend on S, and the same seed gives the same rollout."""
+    from certify.agents import load_agent
+    from certify.policies import RandomPolicy
+    from certify.rollout import rollout
+
+    agent = load_agent("scripted:random", parking)
+    a = agent.rollout(parking, [0, 1], episodes=2, seed=0)
+    b = agent.rollout(parking, [0, 1], episodes=2, seed=1)
+    again = agent.rollout(parking, [0, 1], episodes=2, seed=0)
+    assert not np.array_equal(a.actions[:5], b.actions[:5])
+    assert np.array_equal(a.lengths, again.lengths) and np.array_equal(a.actions, again.actions)
+    # and it is what `certify rollout --policy random --seed 1` rolls out
+    ref = rollout(parking, RandomPolicy(parking.action_dim, 1), [0, 1], episodes=2, seed=1)
+    assert np.array_equal(b.states, ref.states)
+
+
+def test_agent_zip_with_a_non_string_space_type_is_refused_cleanly(tmp_path, parking):
+    """A stranger's zip whose observation_space ':type:' is not a string: AgentLoadError, not AttributeError."""
+    import zipfile
+
+    from certify.agents import load_agent
+    from certify.agents.errors import AgentLoadError
+
+    src = ROOT / "certify" / "agents" / "shipped" / "ppo_clip_x.zip"
+    with zipfile.ZipFile(src) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    data = json.loads(members["data"])
+    data["observation_space"][":type:"] = {"not": "a string"}
+    with zipfile.ZipFile(tmp_path / "odd.zip", "w") as z:
+        for n, b in members.items():
+            z.writestr(n, json.dumps(data) if n == "data" else b)
+    with pytest.raises(AgentLoadError, match="observation_space"):
+        load_agent(str(tmp_path / "odd.zip"), parking)

@@ -22,19 +22,19 @@ FAST = {"min_steps": 20, "max_steps": 3000}
 
 
 @pytest.fixture(scope="module")
-def train_set(model):
+def train_set(parking):
     """A handful of solving trajectories: 2 path-follower episodes on each training task 0..4."""
-    return rollout(model, ParkingPathFollower(model), range(5), episodes=2, seed=0)
+    return rollout(parking, ParkingPathFollower(parking), range(5), episodes=2, seed=0)
 
 
 @pytest.fixture(scope="module")
-def test_set(model):
-    return rollout(model, ParkingPathFollower(model), [5, 9, 14], episodes=1, seed=3)
+def test_set(parking):
+    return rollout(parking, ParkingPathFollower(parking), [5, 9, 14], episodes=1, seed=3)
 
 
 @pytest.fixture(scope="module")
-def mlp_cert(train_set, family):
-    return train_certificate(train_set, family, model="mlp", seed=0, **FAST)
+def mlp_cert(train_set, parking_family):
+    return train_certificate(train_set, parking_family, model="mlp", seed=0, **FAST)
 
 
 def test_margin_rule_is_the_documented_horizon_rule():
@@ -56,8 +56,8 @@ def test_margin_rule_is_the_documented_horizon_rule():
 
 @pytest.mark.parametrize("net", ["mlp", "lstm"])
 @pytest.mark.parametrize("param", ["structured", "paper"])
-def test_training_reaches_zero_training_violations(train_set, family, net, param):
-    cert, log = train_certificate(train_set, family, model=net, param=param, seed=1, **FAST)
+def test_training_reaches_zero_training_violations(train_set, parking_family, net, param):
+    cert, log = train_certificate(train_set, parking_family, model=net, param=param, seed=1, **FAST)
     assert log.converged and log.violations == 0
     assert log.epochs >= FAST["min_steps"] and len(log.loss) == log.epochs + 1
     assert log.loss[-1] < log.loss[0]
@@ -70,24 +70,24 @@ def test_training_reaches_zero_training_violations(train_set, family, net, param
     assert np.all(margins[keep] > 0)
 
 
-def test_training_is_deterministic_given_the_seed(train_set, family, test_set):
-    a, la = train_certificate(train_set, family, seed=5, **FAST)
-    b, lb = train_certificate(train_set, family, seed=5, **FAST)
-    c, _ = train_certificate(train_set, family, seed=6, **FAST)
+def test_training_is_deterministic_given_the_seed(train_set, parking_family, test_set):
+    a, la = train_certificate(train_set, parking_family, seed=5, **FAST)
+    b, lb = train_certificate(train_set, parking_family, seed=5, **FAST)
+    c, _ = train_certificate(train_set, parking_family, seed=6, **FAST)
     assert la.loss == lb.loss
     np.testing.assert_array_equal(a.values(test_set), b.values(test_set))
     assert not np.array_equal(a.values(test_set), c.values(test_set))
     assert torch.get_num_threads() >= 1  # thread count restored (not asserting a value that depends on the host)
 
 
-def test_structured_certificate_bounds_hold_for_unseen_tasks(mlp_cert, family):
+def test_structured_certificate_bounds_hold_for_unseen_tasks(mlp_cert, parking_family):
     cert, _ = mlp_cert
-    states = family.task(0).init.sample(50, np.random.default_rng(0))
+    states = parking_family.task(0).init.sample(50, np.random.default_rng(0))
     for i in (0, 7, 100, 5000):
         v = cert.values_at(states, i)
         assert np.all(v > 1 / (2 + i)) and np.all(v < 1 / (1 + i))
         assert cert.eps(i) > 0
-    assert cert.eps(100) == pytest.approx(MarginRule().eps(100, family.horizon(100)))
+    assert cert.eps(100) == pytest.approx(MarginRule().eps(100, parking_family.horizon(100)))
 
 
 def test_inputs_are_task_relative_not_one_hot(mlp_cert):
@@ -95,22 +95,22 @@ def test_inputs_are_task_relative_not_one_hot(mlp_cert):
     assert cert.features.use_relative and not cert.features.use_index and cert.features.input_dim == 4
 
 
-def test_refuses_unsolved_training_trajectories(model, family, train_set):
-    bad = rollout(model, ParkingPathFollower(model), [2], episodes=1, seed=0)
+def test_refuses_unsolved_training_trajectories(parking, parking_family, train_set):
+    bad = rollout(parking, ParkingPathFollower(parking), [2], episodes=1, seed=0)
     cut = TrajectorySet(states=bad.states[:10], actions=bad.actions[:9], lengths=[10], task_index=[2],
                         solved=[False], goal_mask=bad.goal_mask[:10], meta=bad.meta)
     mixed = TrajectorySet.concatenate([train_set, cut])
     with pytest.raises(CertificateError, match=r"trajectory 10 \(task 2\)"):
-        train_certificate(mixed, family, **FAST)
+        train_certificate(mixed, parking_family, **FAST)
 
 
-def test_unknown_options_and_names(train_set, family):
+def test_unknown_options_and_names(train_set, parking_family):
     with pytest.raises(TypeError, match="unknown training option"):
-        train_certificate(train_set, family, learning_rate=1.0)
+        train_certificate(train_set, parking_family, learning_rate=1.0)
     with pytest.raises(KeyError, match="unknown certificate network"):
-        train_certificate(train_set, family, model="rnn")
+        train_certificate(train_set, parking_family, model="rnn")
     with pytest.raises(KeyError, match="unknown certificate parameterization"):
-        train_certificate(train_set, family, param="free")
+        train_certificate(train_set, parking_family, param="free")
 
 
 def test_save_load_roundtrip(mlp_cert, test_set, tmp_path):
@@ -142,8 +142,8 @@ def test_loading_never_runs_code(tmp_path):
         load_certificate(tmp_path / "missing.pt")
 
 
-def test_lstm_values_single_feed_depend_only_on_the_trajectory(train_set, family, test_set):
-    cert, log = train_certificate(train_set, family, model="lstm", seed=0, **FAST)
+def test_lstm_values_single_feed_depend_only_on_the_trajectory(train_set, parking_family, test_set):
+    cert, log = train_certificate(train_set, parking_family, model="lstm", seed=0, **FAST)
     assert log.violations == 0
     whole = cert.values(test_set)
     alone = cert.values(test_set.select([1]))
@@ -155,8 +155,8 @@ def test_lstm_values_single_feed_depend_only_on_the_trajectory(train_set, family
         cert.values_at(test_set.states[:3], 5)
 
 
-def test_paper_certificate_uses_the_task_index(train_set, family):
-    cert, log = train_certificate(train_set, family, param="paper", seed=0, **FAST)
+def test_paper_certificate_uses_the_task_index(train_set, parking_family):
+    cert, log = train_certificate(train_set, parking_family, param="paper", seed=0, **FAST)
     assert cert.features.use_index and cert.features.input_dim == 5
     assert log.pairs > 0 and log.violations == 0
 

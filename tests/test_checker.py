@@ -16,14 +16,14 @@ from verifiers.empirical import check
 
 
 @pytest.fixture(scope="module")
-def oracle(model):
+def oracle(parking):
     """Path-follower ("oracle") trajectories of tasks 0..9, 2 episodes each (all solve)."""
-    return rollout(model, ParkingPathFollower(model), range(10), episodes=2, seed=0)
+    return rollout(parking, ParkingPathFollower(parking), range(10), episodes=2, seed=0)
 
 
 @pytest.fixture(scope="module")
-def cert(oracle, family):
-    c, log = train_certificate(oracle.select(oracle.task_index < 5), family, seed=0)
+def cert(oracle, parking_family):
+    c, log = train_certificate(oracle.select(oracle.task_index < 5), parking_family, seed=0)
     assert log.violations == 0
     return c
 
@@ -67,13 +67,13 @@ def one_per_task(ts):
     return ts.select(np.flatnonzero(np.r_[True, np.diff(ts.task_index) != 0]))
 
 
-def test_theorem_3_3_construction_has_no_violations(oracle, family):
+def test_theorem_3_3_construction_has_no_violations(oracle, parking_family):
     ts = one_per_task(oracle)  # the sequence zeta_0, zeta_1, ... of the theorem
-    r = check(TableCertificate(theorem33_values(ts, strict=False), family), ts, family)
+    r = check(TableCertificate(theorem33_values(ts, strict=False), parking_family), ts, parking_family)
     assert r.count(1) == 0 and r.count(2) == 0
     # the literal construction meets condition 3 with equality: C(s_{i,l_i}, i) = x_{i+1} = C(s_{i+1,0}, i+1)
     np.testing.assert_allclose(r.margin3, 0.0, atol=1e-15)
-    r = check(TableCertificate(theorem33_values(ts, strict=True), family), ts, family)
+    r = check(TableCertificate(theorem33_values(ts, strict=True), parking_family), ts, parking_family)
     assert r.n_violations == 0 and r.count(1) == 0 and r.margin3.size == len(ts) - 1
     assert r.min_margin > 0 and all(t.passed for t in r.tasks) and r.zero_violation_share == 1.0
 
@@ -94,36 +94,36 @@ def flagged_steps(r, k=0, condition=2):
     return cx.t[sel].tolist()
 
 
-def test_oracle_test_trajectories_pass(cert, oracle, family):
-    r = check(cert, oracle.select(oracle.task_index >= 5), family)
+def test_oracle_test_trajectories_pass(cert, oracle, parking_family):
+    r = check(cert, oracle.select(oracle.task_index >= 5), parking_family)
     assert r.n_violations == 0 and r.passed and r.solved.all()
 
 
-def test_planted_faults_are_caught_where_they_are(cert, oracle, family):
+def test_planted_faults_are_caught_where_they_are(cert, oracle, parking_family):
     t = oracle[2 * 8]  # task 8, episode 0
     s = t.states
-    base = check(cert, make_set(family, [(s, 8)]), family)
+    base = check(cert, make_set(parking_family, [(s, 8)]), parking_family)
     assert base.n_violations == 0
     # a reversed trajectory: every checked transition goes up
-    rev = check(cert, make_set(family, [(s[::-1].copy(), 8)]), family)
+    rev = check(cert, make_set(parking_family, [(s[::-1].copy(), 8)]), parking_family)
     assert rev.count(2) == int(rev.checked2.sum()) > 0.9 * len(s)
     # an inserted loop: s_0..s_b, s_a..s_b, s_{b+1}..: only the jump back s_b -> s_a is flagged
     a, b = 20, 40
     loop = np.concatenate([s[:b + 1], s[a:b + 1], s[b + 1:]])
-    assert flagged_steps(check(cert, make_set(family, [(loop, 8)]), family)) == [b]
+    assert flagged_steps(check(cert, make_set(parking_family, [(loop, 8)]), parking_family)) == [b]
     # a stall of repeated states: exactly the repeated transitions
     j, k = 30, 4
     stall = np.concatenate([s[:j + 1], np.repeat(s[j:j + 1], k, axis=0), s[j + 1:]])
-    assert flagged_steps(check(cert, make_set(family, [(stall, 8)]), family)) == list(range(j, j + k))
+    assert flagged_steps(check(cert, make_set(parking_family, [(stall, 8)]), parking_family)) == list(range(j, j + k))
 
 
-def test_jump_across_a_task_boundary_is_caught(oracle, family):
+def test_jump_across_a_task_boundary_is_caught(oracle, parking_family):
     ts = one_per_task(oracle)
     table = theorem33_values(ts, strict=True)
     so = ts.state_offsets
     table = table.copy()
     table[so[6]] = table[so[6] - 1] + 1e-3  # task 6 starts above where task 5 ended
-    r = check(TableCertificate(table, family), ts, family)
+    r = check(TableCertificate(table, parking_family), ts, parking_family)
     assert r.count(3) == 1 and r.count(2) == 0  # raising C at the first state only steepens its first step
     rows = counterexamples(r)
     c3 = rows.condition == 3
@@ -133,30 +133,30 @@ def test_jump_across_a_task_boundary_is_caught(oracle, family):
     assert [t.violations[3] for t in r.tasks if t.index == 6] == [1]
 
 
-def test_structured_certificate_has_conditions_1_and_3_by_construction(cert, oracle, family, model):
-    bad = rollout(model, RandomPolicy(2, seed=3), range(5, 10), episodes=2, seed=1)
-    r = check(cert, TrajectorySet.concatenate([oracle, bad]), family)
+def test_structured_certificate_has_conditions_1_and_3_by_construction(cert, oracle, parking_family, parking):
+    bad = rollout(parking, RandomPolicy(2, seed=3), range(5, 10), episodes=2, seed=1)
+    r = check(cert, TrajectorySet.concatenate([oracle, bad]), parking_family)
     assert r.count(1) == 0 and r.count(3) == 0 and np.all(r.margin3 > 0)
     assert r.count(2) > 0
 
 
-def test_goal_state_transitions_are_not_counted(cert, oracle, family):
+def test_goal_state_transitions_are_not_counted(cert, oracle, parking_family):
     t = oracle[2 * 6]
     s = t.states
     assert t.goal_mask[-1] and not t.goal_mask[:-1].any()
     idle = np.concatenate([s, np.repeat(s[-1:], 6, axis=0)])  # stays in the goal, C constant there
-    r0 = check(cert, make_set(family, [(s, 6)]), family)
-    r1 = check(cert, make_set(family, [(idle, 6)]), family)
+    r0 = check(cert, make_set(parking_family, [(s, 6)]), parking_family)
+    r1 = check(cert, make_set(parking_family, [(idle, 6)]), parking_family)
     assert r1.n_violations == 0
     assert int(r1.checked2.sum()) == int(r0.checked2.sum()) == len(s) - 2  # the step into the goal is excluded too
     assert np.isnan(r1.margin2[~r1.checked2]).all()
 
 
-def test_per_task_counts_match_a_naive_loop(cert, oracle, family, model):
-    ts = TrajectorySet.concatenate([oracle, rollout(model, RandomPolicy(2, seed=9), range(3, 12), seed=2)])
-    r = check(cert, ts, family, threshold=5.0)
+def test_per_task_counts_match_a_naive_loop(cert, oracle, parking_family, parking):
+    ts = TrajectorySet.concatenate([oracle, rollout(parking, RandomPolicy(2, seed=9), range(3, 12), seed=2)])
+    r = check(cert, ts, parking_family, threshold=5.0)
     c = cert.values(ts)
-    unsafe = model.violates(ts.states)
+    unsafe = parking.violates(ts.states)
     assert unsafe.any()  # random driving crashes: the reach-avoid checks are exercised
     for row in r.tasks:
         v2 = n2 = 0
@@ -182,10 +182,10 @@ def test_per_task_counts_match_a_naive_loop(cert, oracle, family, model):
     assert r.n_violations == sum(t.violations[2] + t.violations[3] for t in r.tasks)
 
 
-def test_counterexample_rows_match_violations_one_to_one(cert, oracle, family, model, tmp_path):
-    bad = rollout(model, RandomPolicy(2, seed=4), range(5, 12), episodes=2, seed=5)
+def test_counterexample_rows_match_violations_one_to_one(cert, oracle, parking_family, parking, tmp_path):
+    bad = rollout(parking, RandomPolicy(2, seed=4), range(5, 12), episodes=2, seed=5)
     ts = TrajectorySet.concatenate([oracle.select(oracle.task_index >= 5), bad])
-    r = check(cert, ts, family)
+    r = check(cert, ts, parking_family)
     cx = counterexamples(r, agent="random", certificate_sha256="f" * 64, env_id="certify/Parking-v0")
     assert len(cx) == r.count(1) + r.count(2) + r.count(3) > 0
     # one row per violating transition, same margins
@@ -210,10 +210,10 @@ def test_counterexample_rows_match_violations_one_to_one(cert, oracle, family, m
         assert json.loads(str(z["metadata"]))["env_id"] == "certify/Parking-v0"
 
 
-def test_cli_check_writes_report_counterexamples_and_plots(cert, oracle, model, tmp_path, capsys):
+def test_cli_check_writes_report_counterexamples_and_plots(cert, oracle, parking, tmp_path, capsys):
     path = cert.save(tmp_path / "cert.pt")
     runs = TrajectorySet.concatenate([oracle.select(oracle.task_index >= 5),
-                                      rollout(model, RandomPolicy(2, seed=1), range(5, 8), seed=1)])
+                                      rollout(parking, RandomPolicy(2, seed=1), range(5, 8), seed=1)])
     runs.save(tmp_path / "runs.npz")
     out = tmp_path / "res"
     assert main(["check", "--trajectories", str(tmp_path / "runs.npz"), "--certificate", str(path),
@@ -286,14 +286,15 @@ def test_litmus_auroc_matches_pairwise_definition():
     assert np.isnan(auroc([1.0, 2.0], [True, True]))
 
 
-def test_litmus_perturbed_replays_run_to_the_horizon(model, family, oracle):
+def test_litmus_perturbed_replays_run_to_the_horizon(parking, parking_family, oracle):
     lit = _litmus_module()
     t = oracle[2 * 6]
-    same = lit.replay_with_continuation(model, family, t.states[0], t.actions, 6)
+    same = lit.replay_with_continuation(parking, parking_family, t.states[0], t.actions, 6)
     np.testing.assert_allclose(same.states, t.states)
     assert_solved(same)
-    stuck = lit.replay_with_continuation(model, family, t.states[0], t.actions[:10], 6)
-    assert not stuck.solved and stuck.n_transitions == family.horizon(6)  # brakes, then stands until the horizon
+    stuck = lit.replay_with_continuation(parking, parking_family, t.states[0], t.actions[:10], 6)
+    # brakes, then stands until the horizon
+    assert not stuck.solved and stuck.n_transitions == parking_family.horizon(6)
     short = lit.cut(stuck, t.n_transitions)
     assert short.n_transitions == t.n_transitions and not short.solved
 
@@ -302,15 +303,15 @@ def assert_solved(t):
     assert t.solved and t.goal_mask[-1]
 
 
-def test_reach_avoid_flags_episodes_ended_by_a_collision(cert, oracle, family, model):
+def test_reach_avoid_flags_episodes_ended_by_a_collision(cert, oracle, parking_family, parking):
     from certify.rollout import replay
 
     donor = oracle[2 * 4]  # task-4 controls replayed from a task-8 start: they crash or stop short
-    states, actions, solved, violated_at = replay(model, oracle[2 * 8].states[0], donor.actions, 8)
+    states, actions, solved, violated_at = replay(parking, oracle[2 * 8].states[0], donor.actions, 8)
     assert violated_at is not None and not solved
-    crash = make_set(family, [(states, 8)])
-    plain = check(cert, crash, family, plain=True)
-    reach = check(cert, crash, family)  # the default: the certificate's env gives the unsafe set
+    crash = make_set(parking_family, [(states, 8)])
+    plain = check(cert, crash, parking_family, plain=True)
+    reach = check(cert, crash, parking_family)  # the default: the certificate's env gives the unsafe set
     assert reach.reach_avoid and reach.unsafe_known and not plain.reach_avoid
     assert reach.absorbed.tolist() == [0] and reach.absorbed_state.tolist() == [len(states) - 1]
     assert np.allclose(reach.margin_absorbed, -cert.eps(8))
@@ -327,6 +328,6 @@ def test_reach_avoid_flags_episodes_ended_by_a_collision(cert, oracle, family, m
     np.testing.assert_array_equal(rows.observations[last][0], states[-1])
     assert len(rows) == reach.count(1) + reach.count(2) + reach.count(3)
     # the old spelling (an explicit predicate) is the same check
-    assert check(cert, crash, family, unsafe=model.violates).count(2) == reach.count(2)
+    assert check(cert, crash, parking_family, unsafe=parking.violates).count(2) == reach.count(2)
     # solving trajectories are never absorbed
-    assert check(cert, oracle, family).absorbed.size == 0
+    assert check(cert, oracle, parking_family).absorbed.size == 0

@@ -126,3 +126,13 @@ def test_stock_sb3_her_fetch_agent_checked_end_to_end(tmp_path, stock_fetch_zip)
     first = certify.make_model("fetch").observe_goal(ts.states[:1], 0)
     assert np.abs(ts.actions[0]).max() > 1e-3
     np.testing.assert_allclose(ts.actions[0], reference.predict(first, deterministic=True)[0][0], atol=1e-5)
+
+
+@pytest.mark.parametrize("model", ["mlp", "convex"])
+def test_train_with_an_env_that_does_not_fit_the_states_is_one_line_exit_2(tmp_path, follower_set, capsys, model):
+    path = tmp_path / "parking.npz"
+    follower_set.save(path)
+    code = main(["train", "--trajectories", str(path), "--env", "reacher", "--model", model,
+                 "-o", str(tmp_path / "c.pt")])
+    err = capsys.readouterr().err
+    assert code == 2 and "dimension 4" in err and len(err.strip().splitlines()) == 1, err

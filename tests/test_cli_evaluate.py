@@ -1,9 +1,12 @@
 """check --agent, compare and demo: the user-facing pipeline, on reduced settings."""
 
 import json
+import shutil
+from pathlib import Path
 
 import pytest
 
+from certify.certificates import train_certificate
 from certify.cli import main
 from certify.trajectories import TrajectorySet
 
@@ -184,3 +187,94 @@ def test_a_task_range_beyond_the_maximum_is_refused_before_work(tmp_path, capsys
                  "-o", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert f"beyond task {MAX_TASK_INDEX}" in err and err.startswith("certify: error: --tasks"), err
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_compare_keeps_agents_whose_names_collide_apart(tmp_path, cert_path):
+    """Two zips with the same file name: both agents appear in the scores (figure, summary, report)."""
+    for d, zip_name in (("a", "ppo_clip_x.zip"), ("b", "ppo_time.zip")):
+        (tmp_path / d).mkdir()
+        shutil.copy(ROOT / "certify" / "agents" / "shipped" / zip_name, tmp_path / d / "ppo.zip")
+    out = tmp_path / "cmp"
+    code = main(["compare", "--agent", str(tmp_path / "a" / "ppo.zip"), "--agent", str(tmp_path / "b" / "ppo.zip"),
+                 "--certificate", str(cert_path), "--tasks", "4-5", "--episodes", "1", "-o", str(out), "-q"])
+    assert code == 0
+    report = json.loads((out / "report.json").read_text())
+    names = [a["name"] for a in report["agents"]]
+    assert len(set(names)) == 2, names
+    for a in report["agents"]:  # each row's numbers are those of the report it points to
+        sub = json.loads((out / a["report"]).read_text())
+        assert a["violation_pct"] == sub["summary"]["test"]["violation_pct"]
+    rows = [line for line in (out / "summary.md").read_text().splitlines() if line.startswith("| ppo")]
+    assert len(set(r.split("|")[1] for r in rows)) == 2, rows
+
+
+def test_check_agent_honours_absorbing(tmp_path, cert_path):
+    """--absorbing with --agent was silently ignored (only --trajectories passed it on); reach-avoid (absorbing
+    failures included) is now the default, --absorbing its alias and --plain the way out."""
+    base = ["check", "--agent", "scripted:random", "--env", "parking", "--certificate", str(cert_path),
+            "--tasks", "0-5", "--episodes", "2", "--quiet"]
+    assert main(base + ["--plain", "-o", str(tmp_path / "plain")]) == 0
+    assert main(base + ["--absorbing", "-o", str(tmp_path / "abs")]) == 0
+    plain = json.loads((tmp_path / "plain" / "report.json").read_text())
+    absorbed = json.loads((tmp_path / "abs" / "report.json").read_text())
+    assert plain["absorbing_failures"] is False and absorbed["absorbing_failures"] is True
+    assert absorbed["summary"]["absorbed"] > 0  # random driving crashes
+    # one absorbing violation per crash, and the steps into the crashes turn into violations too
+    assert absorbed["summary"]["violations"] >= plain["summary"]["violations"] + absorbed["summary"]["absorbed"]
+
+
+def test_check_agent_passes_feed_to_the_lstm(tmp_path, parking, follower_set, capsys):
+    """--feed with --agent was silently ignored (only --trajectories passed it on)."""
+    train = follower_set.select(follower_set.task_index < 5)
+    lstm, _ = train_certificate(train, parking.family(), model="lstm", seed=0, max_steps=20, min_steps=0)
+    lstm.save(tmp_path / "lstm.pt")
+    base = ["check", "--agent", "scripted:path-follower", "--certificate", str(tmp_path / "lstm.pt"),
+            "--tasks", "0-2", "--quiet"]
+    assert main(base + ["--feed", "bogus", "-o", str(tmp_path / "bad")]) == 2
+    assert "unknown LSTM feed" in capsys.readouterr().err
+    assert main(base + ["--feed", "concatenated", "-o", str(tmp_path / "cat")]) == 0
+    assert main(base + ["-o", str(tmp_path / "single")]) == 0
+    cat = json.loads((tmp_path / "cat" / "report.json").read_text())["tasks"]
+    single = json.loads((tmp_path / "single" / "report.json").read_text())["tasks"]
+    assert [t["min_margin"] for t in cat][1:] != [t["min_margin"] for t in single][1:]
+
+
+def test_figure_2_legend_names_a_certificate_the_first_agent_lacks(tmp_path, monkeypatch):
+    """compare --rl-certificates with a first agent that has no RL-trained certificate (e.g. random)."""
+    from matplotlib.axes import Axes
+
+    from certify.summary import AgentScore, figure_violations
+
+    labels = []
+    bar = Axes.bar
+
+    def spy(self, *a, label=None, **k):
+        labels.append(label)
+        return bar(self, *a, label=label, **k)
+
+    monkeypatch.setattr(Axes, "bar", spy)
+    scores = [AgentScore("random", "cert", 0, 2, 50.0, 0, 2, False),
+              AgentScore("follower", "cert", 2, 2, 0.0, 2, 2), AgentScore("follower", "RL-trained", 2, 2, 0.0, 2, 2)]
+    figure_violations(scores, tmp_path / "violations", 10.0)
+    assert sorted(x for x in labels if x) == ["RL-trained", "cert"]
+
+
+def test_check_refuses_trajectories_of_a_different_family_variant(tmp_path, cert_path, capsys):
+    """Trajectories made with shift=3 checked against a default-parameter certificate: refused, not mis-scored."""
+    import certify
+    from certify.policies import ParkingPathFollower
+    from certify.rollout import rollout
+
+    variant = certify.make_model("parking", shift=3.0)
+    rollout(variant, ParkingPathFollower(variant), [0, 6], seed=0).save(tmp_path / "v.npz")
+    rc = main(["check", "--trajectories", str(tmp_path / "v.npz"), "--certificate", str(cert_path),
+               "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "shift: 3.0 vs 2.0" in err, err
+    same = certify.make_model("parking", shift=2)  # an int equal to the default is the same family
+    rollout(same, ParkingPathFollower(same), [0, 6], seed=0).save(tmp_path / "s.npz")
+    assert main(["check", "--trajectories", str(tmp_path / "s.npz"), "--certificate", str(cert_path),
+                 "-o", str(tmp_path / "ok"), "-q"]) == 0

@@ -3,6 +3,7 @@
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from certify.cli import main
@@ -122,3 +123,18 @@ def test_rollout_without_a_policy_uses_the_envs_own_baseline(tmp_path):
     out = tmp_path / "r.npz"
     assert main(["rollout", "--env", "reacher", "--tasks", "0", "-q", "-o", str(out)]) == 0
     assert TrajectorySet.load(out).meta["policy"] == "joint-swing"
+
+
+def test_rollout_policy_on_fetch_goes_through_the_simulator(tmp_path):
+    """--policy on a simulator-backed env (Fetch) used the batched numpy rollout: a traceback for the
+    goal-conditioned greedy policy (array, not dict, observations) and model-only dynamics for others."""
+    pytest.importorskip("gymnasium_robotics")
+    from certify.trajectories import TrajectorySet
+
+    assert main(["rollout", "--env", "fetch", "--policy", "greedy", "--tasks", "0", "-q",
+                 "-o", str(tmp_path / "p.npz")]) == 0
+    assert main(["rollout", "--env", "fetch", "--agent", "scripted:greedy", "--tasks", "0", "-q",
+                 "-o", str(tmp_path / "a.npz")]) == 0
+    p, a = TrajectorySet.load(tmp_path / "p.npz"), TrajectorySet.load(tmp_path / "a.npz")
+    assert p.meta["producer"] == "certify.simulator_rollout"
+    assert np.array_equal(p.states, a.states) and np.array_equal(p.solved, a.solved)

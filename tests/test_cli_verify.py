@@ -1,9 +1,11 @@
 """certify verify: tubes around a trajectory set, verify.json and the picture; LSTM certificates refused."""
 
 import json
+from pathlib import Path
 
 import pytest
 
+from certify.certificates import train_certificate
 from certify.cli import main
 
 
@@ -138,3 +140,47 @@ def test_verify_has_quiet(files, capsys):
                "--region", "tube:0.01", "--timeout", "2", "--tasks", "0", "-q", "-o", str(out)])
     captured = capsys.readouterr()
     assert rc == 0 and "verifying" not in captured.out and captured.err == ""
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_verify_conditions_2_and_3_together_writes_the_picture(tmp_path, parking, follower_set, capsys):
+    """--conditions 2,3: tube records (d numbers) and boundary records (2 d numbers) in one regions.png."""
+    train = follower_set.select(follower_set.task_index < 5)
+    cert, _ = train_certificate(train, parking.family(), model="mlp", seed=0)
+    cert.env = "parking"
+    cert.save(tmp_path / "cert.pt")
+    follower_set.select([0]).save(tmp_path / "one.npz")
+    out = tmp_path / "out"
+    rc = main(["verify", "--certificate", str(tmp_path / "cert.pt"), "--trajectories", str(tmp_path / "one.npz"),
+               "--region", "tube:0.01", "--conditions", "2,3", "--timeout", "1", "--max-boxes", "50",
+               "-o", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    doc = json.loads((out / "verify.json").read_text())
+    assert {r["condition"] for r in doc["regions"]} == {2, 3}
+    assert (out / "regions.png").stat().st_size > 1000
+
+
+def test_regions_picture_is_written_atomically(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    from verifiers.region_runs import RegionRecord, plot_regions
+
+    def half_write(self, fname, *a, **k):
+        Path(fname).write_bytes(b"\x89PNG half")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(Figure, "savefig", half_write)
+    rec = RegionRecord(0, "r", [0.0, 0.0], [1.0, 1.0], "none", 2, "verified", 0.1, 1, 0.0, 0)
+    with pytest.raises(OSError):
+        plot_regions([rec], tmp_path / "regions.png")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_verify_box_of_the_wrong_dimension_is_one_line_exit_2(tmp_path, cert_path, capsys):
+    rc = main(["verify", "--certificate", str(cert_path), "--region", "box:1,2/3,4", "--agent",
+               str(ROOT / "certify" / "agents" / "shipped" / "ppo_clip_x.zip"), "--tasks", "5",
+               "-o", str(tmp_path / "v")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "4 numbers" in err and len(err.strip().splitlines()) == 1, err

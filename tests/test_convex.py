@@ -1,10 +1,13 @@
 """Convex certificate synthesis: Theorem 3.3's construction is found, a planted loop is named."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
 
 from certify.certificates.margins import MarginRule
+from certify.cli import main
 from verifiers.convex import Segment, synthesize
 
 RULE = MarginRule()
@@ -95,3 +98,39 @@ def test_levels_structure_generalizes_to_unseen_parking_tasks(parking, follower_
     result = check(res.certificate, test, family)
     assert result.count(1) == 0 and result.count(3) == 0
     assert result.violation_pct < 5.0
+
+
+def test_convex_certificate_save_is_atomic(tmp_path, monkeypatch):
+    """A save that fails half-way leaves the previous file as it was (README: nothing half-written)."""
+    import verifiers.convex as convex
+
+    cert = convex.ConvexCertificate(np.ones(3), {0: 0.0}, "affine", lambda s, i: s, lambda i: 0.01, state_dim=2,
+                                    env="parking")
+    path = cert.save(tmp_path / "convex.json")
+    before = path.read_text()
+
+    def bad_dumps(*a, **k):
+        return '{"weights": "\ud800"}'  # a lone surrogate: encoding fails once the file is open
+
+    monkeypatch.setattr(convex.json, "dumps", bad_dumps)
+    with pytest.raises(UnicodeEncodeError):
+        cert.save(path)
+    assert path.read_text() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["convex.json"]
+
+
+@pytest.mark.parametrize("change, needle", [({"offsets": []}, "AttributeError"), ({"basis": "nope"}, "basis"),
+                                            ({"structure": "nope"}, "structure"), ({"weights": ["a"]}, "float")])
+def test_malformed_convex_certificate_is_one_line_exit_2(tmp_path, follower_set, capsys, change, needle):
+    """A convex certificate JSON from elsewhere with a wrong field: one line naming the file, exit 2."""
+    ts_path = tmp_path / "runs.npz"
+    follower_set.save(ts_path)
+    doc = {"kind": "convex-levels-quadratic", "basis": "quadratic", "structure": "levels", "weights": [0.0] * 15,
+           "offsets": {"0": 0.0}, "state_dim": 4, "env": "parking", "family_params": {}, "training": {}}
+    doc.update(change)
+    (tmp_path / "c.json").write_text(json.dumps(doc))
+    rc = main(["check", "--trajectories", str(ts_path), "--certificate", str(tmp_path / "c.json"),
+               "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "malformed convex certificate" in err and needle in err, err
+    assert len(err.strip().splitlines()) == 1

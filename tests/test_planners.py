@@ -23,13 +23,13 @@ from planners.scalar import scalar_step
 
 
 @pytest.fixture(scope="module")
-def casadi(model):
-    return get_planner("casadi", model)
+def casadi(parking):
+    return get_planner("casadi", parking)
 
 
 @pytest.fixture(scope="module")
-def ompl(model):
-    return get_planner("ompl", model, time_limit=60.0)
+def ompl(parking):
+    return get_planner("ompl", parking, time_limit=60.0)
 
 
 def assert_solves(model, task, start, traj):
@@ -57,49 +57,49 @@ def bad_tasks(family):
 
 # --- the planners solve tasks ------------------------------------------------------------------
 @pytest.mark.parametrize("task_index", [0, 7])
-def test_casadi_solves_with_replayed_trajectory(model, family, casadi, task_index):
-    task = family.task(task_index)
-    for e, start in enumerate(start_states(family, [task_index], 2, seed=3)):
+def test_casadi_solves_with_replayed_trajectory(parking, parking_family, casadi, task_index):
+    task = parking_family.task(task_index)
+    for e, start in enumerate(start_states(parking_family, [task_index], 2, seed=3)):
         res = casadi.plan(start, task, seed=e)
         assert res.success, res.reason
         assert res.reason == "" and res.time_s > 0
-        assert_solves(model, task, start, res.trajectory)
+        assert_solves(parking, task, start, res.trajectory)
         assert res.info["attempts"][0]["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
-def test_casadi_straight_line_warm_start_also_solves(model, family):
-    planner = get_planner("casadi", model, warm_start="straight")
-    task = family.task(1)
-    start = start_states(family, [1], 1, seed=0)[0]
+def test_casadi_straight_line_warm_start_also_solves(parking, parking_family):
+    planner = get_planner("casadi", parking, warm_start="straight")
+    task = parking_family.task(1)
+    start = start_states(parking_family, [1], 1, seed=0)[0]
     res = planner.plan(start, task)
     assert res.success, res.reason
     assert res.info["warm_start"] == "straight"
-    assert_solves(model, task, start, res.trajectory)
+    assert_solves(parking, task, start, res.trajectory)
 
 
-def test_ompl_solves_with_replayed_trajectory(model, family, ompl):
-    task = family.task(1)
-    start = start_states(family, [1], 1, seed=5)[0]
+def test_ompl_solves_with_replayed_trajectory(parking, parking_family, ompl):
+    task = parking_family.task(1)
+    start = start_states(parking_family, [1], 1, seed=5)[0]
     res = ompl.plan(start, task, seed=2)
     assert res.success, res.reason
-    assert_solves(model, task, start, res.trajectory)
+    assert_solves(parking, task, start, res.trajectory)
     assert res.info["propagations"] > 0 and res.info["exact_checks"] <= res.info["validity_checks"]
 
 
-def test_chained_planner_refines_the_rrt_plan(model, family):
-    planner = get_planner("ompl+casadi", model, time_limit=60.0)
-    task = family.task(0)
-    start = start_states(family, [0], 1, seed=0)[0]
+def test_chained_planner_refines_the_rrt_plan(parking, parking_family):
+    planner = get_planner("ompl+casadi", parking, time_limit=60.0)
+    task = parking_family.task(0)
+    start = start_states(parking_family, [0], 1, seed=0)[0]
     res = planner.plan(start, task, seed=1)
     assert res.success, res.reason
     assert res.info["stage"] in ("casadi", "ompl")
-    assert_solves(model, task, start, res.trajectory)
+    assert_solves(parking, task, start, res.trajectory)
 
 
 # --- seeding --------------------------------------------------------------------------------------
-def test_same_seed_same_trajectory(model, family, ompl, casadi):
-    task = family.task(0)
-    start = start_states(family, [0], 1, seed=1)[0]
+def test_same_seed_same_trajectory(parking, parking_family, ompl, casadi):
+    task = parking_family.task(0)
+    start = start_states(parking_family, [0], 1, seed=1)[0]
     a, b = ompl.plan(start, task, seed=11), ompl.plan(start, task, seed=11)
     assert a.success and b.success
     np.testing.assert_array_equal(a.trajectory.actions, b.trajectory.actions)
@@ -108,27 +108,27 @@ def test_same_seed_same_trajectory(model, family, ompl, casadi):
     assert c.success
     assert c.trajectory.actions.shape != a.trajectory.actions.shape or \
         not np.array_equal(c.trajectory.actions, a.trajectory.actions)
-    x, y = casadi.plan(start, task, seed=0), get_planner("casadi", model).plan(start, task, seed=0)
+    x, y = casadi.plan(start, task, seed=0), get_planner("casadi", parking).plan(start, task, seed=0)
     np.testing.assert_array_equal(x.trajectory.states, y.trajectory.states)
 
 
 # --- clear failures ---------------------------------------------------------------------------------
-def test_infeasible_tasks_fail_with_a_reason(model, family, casadi):
-    goal_in_car, too_short = bad_tasks(family)
-    start = start_states(family, [0], 1, seed=0)[0]
+def test_infeasible_tasks_fail_with_a_reason(parking, parking_family, casadi):
+    goal_in_car, too_short = bad_tasks(parking_family)
+    start = start_states(parking_family, [0], 1, seed=0)[0]
     for task in (goal_in_car, too_short):
         res = casadi.plan(start, task)
         assert not res.success and res.trajectory is None
         assert "IPOPT found no feasible plan" in res.reason and "Infeasible" in res.reason
-    ompl = get_planner("ompl", model, time_limit=0.5)
+    ompl = get_planner("ompl", parking, time_limit=0.5)
     res = ompl.plan(start, goal_in_car)
     assert not res.success and "inside an obstacle" in res.reason
     res = ompl.plan(start, too_short)
     assert not res.success and res.trajectory is None and "no exact solution within 0.5 s" in res.reason
 
 
-def test_start_in_collision_fails(model, family, casadi):
-    task = family.task(0)
+def test_start_in_collision_fails(parking, parking_family, casadi):
+    task = parking_family.task(0)
     res = casadi.plan(np.array([-10.0, 0.0, 0.0, 0.0]), task)  # on the rear parked car
     assert not res.success and "start state violates" in res.reason
 
@@ -146,23 +146,23 @@ class _Scripted(Planner):
         return SearchOutcome([Candidate(np.asarray(a, float)) for a in self._candidates])
 
 
-def test_unverified_candidates_are_never_returned(model, family):
-    task = family.task(0)
-    start = start_states(family, [0], 1, seed=0)[0]
+def test_unverified_candidates_are_never_returned(parking, parking_family):
+    task = parking_family.task(0)
+    start = start_states(parking_family, [0], 1, seed=0)[0]
     into_curb = np.tile([1.0, -1.0], (60, 1))  # full throttle, hard right: hits the curb or the parked car
     stand_still = np.zeros((30, 2))
-    res = _Scripted(model, [into_curb, stand_still]).plan(start, task)
+    res = _Scripted(parking, [into_curb, stand_still]).plan(start, task)
     assert not res.success and res.trajectory is None
     assert "violates the constraints at step" in res.reason and "does not reach the goal" in res.reason
-    good = get_planner("casadi", model).plan(start, task).trajectory.actions
-    res = _Scripted(model, [into_curb, np.vstack([good, np.zeros((5, 2))])]).plan(start, task)
+    good = get_planner("casadi", parking).plan(start, task).trajectory.actions
+    res = _Scripted(parking, [into_curb, np.vstack([good, np.zeros((5, 2))])]).plan(start, task)
     assert res.success and res.info["candidate"] == 1
     assert res.trajectory.n_transitions == len(good)  # cut at goal entry
-    assert_solves(model, task, start, res.trajectory)
+    assert_solves(parking, task, start, res.trajectory)
 
 
-def test_casadi_retries_longer_plans_when_replay_fails(model, family, monkeypatch):
-    planner = get_planner("casadi", model, attempts=3)
+def test_casadi_retries_longer_plans_when_replay_fails(parking, parking_family, monkeypatch):
+    planner = get_planner("casadi", parking, attempts=3)
     tried = []
 
     def standing_still(start, task, n, guess_actions=None, guess_states=None):
@@ -170,27 +170,27 @@ def test_casadi_retries_longer_plans_when_replay_fails(model, family, monkeypatc
         return np.zeros((n, 2)), {"status": "Solve_Succeeded", "steps": n, "iterations": 0}
 
     monkeypatch.setattr(planner, "solve", standing_still)
-    task = family.task(0)
-    res = planner.plan(start_states(family, [0], 1, seed=0)[0], task)
+    task = parking_family.task(0)
+    res = planner.plan(start_states(parking_family, [0], 1, seed=0)[0], task)
     assert not res.success and res.trajectory is None
     assert "failed replay verification" in res.reason and "does not reach the goal" in res.reason
     assert len(tried) == 3 and tried == sorted(tried) and tried[-1] <= task.horizon
 
 
-def test_verify_plan_rejects_plans_beyond_the_horizon(model, family):
-    task = family.task(0)
-    start = start_states(family, [0], 1, seed=0)[0]
-    good = get_planner("casadi", model).plan(start, task).trajectory.actions
-    assert verify_plan(model, start, good, task).ok
-    check = verify_plan(model, start, good, replace(task, horizon=len(good) - 1))
+def test_verify_plan_rejects_plans_beyond_the_horizon(parking, parking_family):
+    task = parking_family.task(0)
+    start = start_states(parking_family, [0], 1, seed=0)[0]
+    good = get_planner("casadi", parking).plan(start, task).trajectory.actions
+    assert verify_plan(parking, start, good, task).ok
+    check = verify_plan(parking, start, good, replace(task, horizon=len(good) - 1))
     assert not check.ok and "beyond the horizon" in check.reason
 
 
 # --- the adapter: constraints are conservative, the fast validity test is sound ---------------------
-def test_parking_constraints_are_conservative(model):
+def test_parking_constraints_are_conservative(parking):
     import casadi as ca
 
-    adapter = adapter_for(model)
+    adapter = adapter_for(parking)
     x = ca.SX.sym("x", 4)
     g = ca.Function("g", [x], [ca.vertcat(*adapter.constraints(x))])
     rng = np.random.default_rng(0)
@@ -199,20 +199,20 @@ def test_parking_constraints_are_conservative(model):
     values = np.asarray(g.map(len(states))(states.T))
     feasible = np.all(values >= 0, axis=0)
     assert 200 < feasible.sum() < len(states)  # the sample tests both sides
-    assert not model.violates(states[feasible]).any()
+    assert not parking.violates(states[feasible]).any()
     sure = np.array([adapter.certainly_valid(s) for s in states])
     assert sure.sum() > 200
-    assert not model.violates(states[sure]).any()  # sound
-    np.testing.assert_array_equal(sure, ~model.violates(states))  # and tight (separating axes, 1e-9 clearance)
+    assert not parking.violates(states[sure]).any()  # sound
+    np.testing.assert_array_equal(sure, ~parking.violates(states))  # and tight (separating axes, 1e-9 clearance)
 
 
-def test_scalar_dynamics_match_numpy_or_are_refused(model, family):
-    lo, hi = adapter_for(model).state_bounds(np.array([-20.0, 2.5, 0.0, 0.0]), family.task(4))
-    step = scalar_step(model, lo, hi)
+def test_scalar_dynamics_match_numpy_or_are_refused(parking, parking_family):
+    lo, hi = adapter_for(parking).state_bounds(np.array([-20.0, 2.5, 0.0, 0.0]), parking_family.task(4))
+    step = scalar_step(parking, lo, hi)
     assert step is not None
     rng = np.random.default_rng(1)
     for s, a in zip(rng.uniform(lo, hi, (50, 4)), rng.uniform(-1, 1, (50, 2)), strict=True):
-        np.testing.assert_allclose(step(s.tolist(), a.tolist()), model.step(s, a), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(step(s.tolist(), a.tolist()), parking.step(s, a), rtol=0, atol=1e-12)
 
     class ArrayOnly(_PointMass):
         def step(self, state, action, xp=NUMPY):  # numpy only: ellipsis indexing
@@ -225,7 +225,7 @@ def test_scalar_dynamics_match_numpy_or_are_refused(model, family):
     assert res.info["dynamics"] == "numpy"  # fell back to the numpy step
 
 
-def test_unregistered_models_get_the_generic_adapter(model):
+def test_unregistered_models_get_the_generic_adapter(parking):
     class Other:
         name = "no-such-env"
 
@@ -279,14 +279,14 @@ def test_a_new_environment_plugs_in_through_an_adapter(name, monkeypatch):
 
 
 # --- registry and batch planning ------------------------------------------------------------------------
-def test_registry(model):
+def test_registry(parking):
     assert {"casadi", "ompl", "ompl+casadi"} <= set(planner_names())
     with pytest.raises(UnknownNameError, match="unknown planner"):
-        get_planner("nope", model)
+        get_planner("nope", parking)
     with pytest.raises(TypeError, match="known: "):
-        get_planner("casadi", model, bogus=1)
+        get_planner("casadi", parking, bogus=1)
     with pytest.raises(ValueError, match="warm_start"):
-        get_planner("casadi", model, warm_start="magic")
+        get_planner("casadi", parking, warm_start="magic")
 
 
 def test_importing_planners_loads_neither_casadi_nor_ompl():
@@ -295,9 +295,9 @@ def test_importing_planners_loads_neither_casadi_nor_ompl():
     assert out.split() == ["False", "False"]
 
 
-def test_plan_tasks_uses_the_agents_start_states(model, family, casadi, tmp_path):
-    ts, results = plan_tasks(casadi, model, [0, 2], episodes=2, seed=4)
-    np.testing.assert_array_equal(np.array([r.start for r in results]), start_states(family, [0, 2], 2, seed=4))
+def test_plan_tasks_uses_the_agents_start_states(parking, parking_family, casadi, tmp_path):
+    ts, results = plan_tasks(casadi, parking, [0, 2], episodes=2, seed=4)
+    np.testing.assert_array_equal(np.array([r.start for r in results]), start_states(parking_family, [0, 2], 2, seed=4))
     assert [(r.task_index, r.episode) for r in results] == [(0, 0), (0, 1), (2, 0), (2, 1)]
     assert len(ts) == 4 and ts.solved.all() and list(ts.task_index) == [0, 0, 2, 2]
     assert ts.meta["planner"] == "casadi" and ts.meta["settings"]["warm_start"] == "policy"
@@ -348,10 +348,10 @@ def test_cli_plan_bad_input_exits_2(args, capsys):
 # --- the full family (slow) ------------------------------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["casadi", "ompl"])
-def test_every_task_solved_from_several_starts(model, family, name):
-    planner = get_planner(name, model)
-    ts, results = plan_tasks(planner, model, range(20), episodes=2, seed=0)
+def test_every_task_solved_from_several_starts(parking, parking_family, name):
+    planner = get_planner(name, parking)
+    ts, results = plan_tasks(planner, parking, range(20), episodes=2, seed=0)
     failed = [(r.task_index, r.episode, r.result.reason) for r in results if not r.result.success]
     assert not failed
     for r in results:
-        assert_solves(model, family.task(r.task_index), r.start, r.result.trajectory)
+        assert_solves(parking, parking_family.task(r.task_index), r.start, r.result.trajectory)

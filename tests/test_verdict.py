@@ -26,15 +26,15 @@ def train(follower_set):
 
 
 @pytest.fixture(scope="module")
-def mlp(train, family):
-    cert, log = train_certificate(train, family, model="mlp", seed=0)
+def mlp(train, parking_family):
+    cert, log = train_certificate(train, parking_family, model="mlp", seed=0)
     assert log.violations == 0 and cert.margins.sound
     return cert
 
 
 @pytest.fixture(scope="module")
-def lstm(train, family):
-    cert, log = train_certificate(train, family, model="lstm", seed=0)
+def lstm(train, parking_family):
+    cert, log = train_certificate(train, parking_family, model="lstm", seed=0)
     assert log.violations == 0 and cert.network.readout == "context"
     return cert
 
@@ -59,9 +59,9 @@ def verdict_set(model, family, follower_set):
     return make_set(family, [(good.states, 6), (crash, 7), (stop, 6), (good.states[:15].copy(), 6)])
 
 
-def test_ended_and_certified_per_trajectory(mlp, model, family, follower_set):
-    ts = verdict_set(model, family, follower_set)
-    r = check(mlp, ts, family)
+def test_ended_and_certified_per_trajectory(mlp, parking, parking_family, follower_set):
+    ts = verdict_set(parking, parking_family, follower_set)
+    r = check(mlp, ts, parking_family)
     assert r.ended.tolist() == ["goal", "unsafe", "horizon", "truncated"]
     v = r.trajectory_condition_violations
     assert v[0].sum() == 0 and v[1, 1] >= 2 and v[2, 1] >= 1  # the crash: the step into it and the absorbing one
@@ -76,15 +76,15 @@ def test_ended_and_certified_per_trajectory(mlp, model, family, follower_set):
     assert rows[1]["ended"] == "unsafe" and rows[1]["violations_condition_2"] == v[1, 1]
     assert rows[0]["length"] == len(follower_set[2 * 6].states) and rows[0]["split"] == "test"
     # plain Definition 3.2: no lift, no absorbing check, but the same account of what happened
-    p = check(mlp, ts, family, plain=True)
+    p = check(mlp, ts, parking_family, plain=True)
     assert p.ended.tolist() == r.ended.tolist() and not p.sound and p.absorbed.size == 0
     assert p.trajectory_condition_violations[1, 1] < v[1, 1]
 
 
-def test_an_unsafe_goal_state_is_not_in_the_goal(mlp, model, family, follower_set):
+def test_an_unsafe_goal_state_is_not_in_the_goal(mlp, parking, parking_family, follower_set):
     good = follower_set[2 * 6]
-    ts = make_set(family, [(good.states, 6)])
-    always = check(mlp, ts, family, unsafe=lambda s: np.ones(len(s), bool))  # every state unsafe
+    ts = make_set(parking_family, [(good.states, 6)])
+    always = check(mlp, ts, parking_family, unsafe=lambda s: np.ones(len(s), bool))  # every state unsafe
     assert always.ended.tolist() == ["unsafe"] and not always.certified.any()
     assert np.all(always.values == MarginRule.level(6))  # C at the top level everywhere: a stall at x_6
     assert always.checked2.all() and always.violated2.all() and always.absorbed.size == len(good.states)
@@ -95,24 +95,24 @@ def test_pass_rule_needs_the_goal_and_allows_one_violation():
     assert allowance(29, 100) == 29 and allowance(0, 1000) == 0 and allowance(100, 7) == 7
 
 
-def test_pass_rule_on_checks(mlp, model, family, follower_set):
-    ts = verdict_set(model, family, follower_set)
-    r = check(mlp, ts.select([0]), family)
+def test_pass_rule_on_checks(mlp, parking, parking_family, follower_set):
+    ts = verdict_set(parking, parking_family, follower_set)
+    r = check(mlp, ts.select([0]), parking_family)
     assert r.tasks[0].passed and r.tasks[0].allowance >= 1
     # a task one of whose trajectories did not end in the goal never passes, even at zero violations
-    r = check(mlp, ts.select([0, 3]), family, threshold=100)
+    r = check(mlp, ts.select([0, 3]), parking_family, threshold=100)
     assert r.tasks[0].ended == {"goal": 1, "unsafe": 0, "horizon": 0, "truncated": 1} and not r.tasks[0].passed
     # one violation in a short trajectory: over 10 %, within the allowance of one
     s = follower_set[2 * 6].states
     short = np.concatenate([s[-5:-3], s[-5:]])  # a step back, then on into the goal
-    r = check(mlp, make_set(family, [(short, 6)]), family)
+    r = check(mlp, make_set(parking_family, [(short, 6)]), parking_family)
     t = r.tasks[0]
     assert t.violations[2] == 1 and t.violation_pct > 10 and t.allowance == 1 and t.passed
-    assert not check(mlp, make_set(family, [(short, 6)]), family, threshold=0).tasks[0].passed
+    assert not check(mlp, make_set(parking_family, [(short, 6)]), parking_family, threshold=0).tasks[0].passed
 
 
-def test_report_and_trajectories_parquet(mlp, model, family, follower_set, tmp_path):
-    ts = verdict_set(model, family, follower_set)
+def test_report_and_trajectories_parquet(mlp, parking, parking_family, follower_set, tmp_path):
+    ts = verdict_set(parking, parking_family, follower_set)
     run = check_trajectories(ts, mlp, tmp_path / "out", plots=False)
     assert [p.name for p in run.files][:3] == ["report.json", "counterexamples.parquet", "trajectories.parquet"]
     rep = json.loads((tmp_path / "out" / "report.json").read_text())
@@ -129,10 +129,10 @@ def test_report_and_trajectories_parquet(mlp, model, family, follower_set, tmp_p
     assert plain.report["reach_avoid"] is False and plain.report["summary"]["sound"] is False
 
 
-def test_cli_fail_over_gates_on_tasks_and_refuses_bad_percentages(mlp, model, family, follower_set, tmp_path,
+def test_cli_fail_over_gates_on_tasks_and_refuses_bad_percentages(mlp, parking, parking_family, follower_set, tmp_path,
                                                                    capsys):
     path = mlp.save(tmp_path / "cert.pt")
-    ts = verdict_set(model, family, follower_set)
+    ts = verdict_set(parking, parking_family, follower_set)
     ts.select([0, 1]).save(tmp_path / "runs.npz")  # a solving task 6 and a crash in task 7
     base = ["check", "--trajectories", str(tmp_path / "runs.npz"), "--certificate", str(path)]
     assert main(base + ["-o", str(tmp_path / "a")]) == 0
@@ -154,24 +154,24 @@ def test_cli_fail_over_gates_on_tasks_and_refuses_bad_percentages(mlp, model, fa
 
 
 @pytest.mark.parametrize("net", ["mlp", "lstm"])
-def test_no_certificate_passes_a_stall_or_a_loop(net, mlp, lstm, family, follower_set):
+def test_no_certificate_passes_a_stall_or_a_loop(net, mlp, lstm, parking_family, follower_set):
     cert = {"mlp": mlp, "lstm": lstm}[net]
     s = follower_set[2 * 7].states  # task 7, unseen in training
-    base = check(cert, make_set(family, [(s, 7)]), family)
+    base = check(cert, make_set(parking_family, [(s, 7)]), parking_family)
     assert base.n_violations == 0
     stalled = np.repeat(s, 2, axis=0)  # every state repeated
-    r = check(cert, make_set(family, [(stalled, 7)]), family)
+    r = check(cert, make_set(parking_family, [(stalled, 7)]), parking_family)
     repeats = np.flatnonzero(r.checked2 & (np.arange(r.checked2.size) % 2 == 0))
     assert repeats.size > 0 and r.violated2[repeats].all()  # every repeat is a violation
     assert not r.certified.any()
     a, b = 10, 30  # a loop: s_0..s_b, s_a..s_b, s_{b+1}..
     loop = np.concatenate([s[:b + 1], s[a:b + 1], s[b + 1:]])
-    r = check(cert, make_set(family, [(loop, 7)]), family)
+    r = check(cert, make_set(parking_family, [(loop, 7)]), parking_family)
     assert r.violated2[b - a:2 * b - a + 1].any() or r.violated2[b]  # the loop's decreases cannot all exceed eps
     assert not r.certified.any()
     # the stalled trajectory run to the horizon: complete, and still not certified
-    long = np.concatenate([s[:20], np.repeat(s[19:20], family.horizon(7), axis=0)])
-    r = check(cert, make_set(family, [(long, 7)]), family)
+    long = np.concatenate([s[:20], np.repeat(s[19:20], parking_family.horizon(7), axis=0)])
+    r = check(cert, make_set(parking_family, [(long, 7)]), parking_family)
     assert r.ended.tolist() == ["horizon"] and not r.certified.any()
 
 
@@ -186,10 +186,11 @@ def test_lstm_context_readout_values_are_a_function_of_state_given_start(lstm, f
     np.testing.assert_allclose(v2[1:], v[1:n][::-1], rtol=0, atol=1e-12)
 
 
-def test_recurrent_readout_is_kept_and_old_lstm_files_load_as_recurrent(train, family, tmp_path):
-    cert, _ = train_certificate(train, family, model="lstm", seed=0, readout="recurrent", **FAST)
+def test_recurrent_readout_is_kept_and_old_lstm_files_load_as_recurrent(train, parking_family, tmp_path):
+    cert, _ = train_certificate(train, parking_family, model="lstm", seed=0, readout="recurrent", **FAST)
     assert cert.network.readout == "recurrent" and cert.training["config"]["readout"] == "recurrent"
-    concat, _ = train_certificate(train, family, model="lstm", seed=0, feed="concatenated", max_steps=30, **FAST)
+    concat, _ = train_certificate(train, parking_family, model="lstm", seed=0, feed="concatenated", max_steps=30,
+                                  **FAST)
     assert concat.network.readout == "recurrent"  # the paper's feeding trains the paper's read-out
     path = cert.save(tmp_path / "rec.pt")
     loaded = load_certificate(path)
@@ -206,11 +207,11 @@ def test_recurrent_readout_is_kept_and_old_lstm_files_load_as_recurrent(train, f
     assert load_certificate(tmp_path / "old.pt").network.readout == "recurrent"
 
 
-def test_reach_avoid_lift_is_by_construction(mlp, model, family):
+def test_reach_avoid_lift_is_by_construction(mlp, parking, parking_family):
     rng = np.random.default_rng(0)
     states = np.column_stack([rng.uniform(-20, 2, 400), rng.uniform(-3, 3, 400), rng.uniform(-3, 3, 400),
                               rng.uniform(-2, 2, 400)])
-    bad = model.violates(states)
+    bad = parking.violates(states)
     assert bad.any() and (~bad).any()
     for i in (0, 7, 19):
         v = mlp.values_at(states, i)
@@ -223,11 +224,11 @@ def test_reach_avoid_lift_is_by_construction(mlp, model, family):
     assert mlp.unsafe_set is not None
 
 
-def test_paper_certificate_gets_the_absorbing_rule_only(train, family, model, follower_set):
-    cert, _ = train_certificate(train, family, param="paper", seed=0, **FAST)
-    crash = rollout(model, RandomPolicy(2, seed=3), [0, 1, 2], episodes=8, seed=1)
-    crashed = model.violates(crash.states).any()
-    r, p = check(cert, crash, family), check(cert, crash, family, plain=True)
+def test_paper_certificate_gets_the_absorbing_rule_only(train, parking_family, parking, follower_set):
+    cert, _ = train_certificate(train, parking_family, param="paper", seed=0, **FAST)
+    crash = rollout(parking, RandomPolicy(2, seed=3), [0, 1, 2], episodes=8, seed=1)
+    crashed = parking.violates(crash.states).any()
+    r, p = check(cert, crash, parking_family), check(cert, crash, parking_family, plain=True)
     np.testing.assert_array_equal(r.values, p.values)  # no top level: C is not lifted
     assert crashed and r.absorbed.size > 0 and np.all(r.margin_absorbed < 0) and not r.sound
 
