@@ -1,0 +1,553 @@
+"""Counterexample-guided repair of an SB3 agent (``certify repair``), read top to bottom.
+
+The loop, one round at a time (CleanRL-like; round 0 only evaluates the source agent):
+
+1. roll out: the current agent on the training tasks and the repair tasks (``tasks`` minus
+   ``holdout``), from start states seeded per round (never the evaluation starts);
+2. check: those trajectories against the certificate (``check_trajectories``); the
+   candidates are the flagged states (counterexample transitions) and every state of a
+   failed episode, subsampled to ``states_per_round`` spread over the trajectories;
+3. label: the oracle planner plans from each candidate state to its task's goal within
+   the task's remaining horizon (``dataclasses.replace(task, horizon=N_i - t)``; the plan is
+   replay-verified like every oracle trajectory). The state is labelled with the plan's
+   first action (``label="first"``) or every state along the plan with the plan's action
+   there (``label="plan"``, DAgger-style, the default). States the planner cannot solve
+   from are skipped and counted; a round that labels nothing stops the repair;
+4. fine-tune: behaviour cloning on all labelled states so far (aggregated over rounds),
+   in the policy's own observation space (transform, VecNormalize, elapsed time as the
+   agent sees them), plus a regularization term that keeps the actions on the source
+   agent's own solved, certified trajectories (zero violations; the first round's
+   rollouts) close to the source's (``certify.agents.finetune``);
+5. re-check: roll out on the evaluation starts (seed ``seed``, ``episodes`` per task) of the
+   training tasks, the repair tasks and the held-out tasks, check, record a ``RoundRecord``,
+   and write the round's zip.
+
+With ``holdout``, no state of a held-out task is ever labelled or regularized on: the
+held-out tasks measure generalization and are reported separately.
+
+Files (``repair`` writes them; ``-o repaired.zip`` in the CLI):
+
+    repaired.zip               the repaired agent: the source zip with policy.pth replaced
+    repaired.json              the repair record (settings, seeds, hashes, rounds)
+    vecnormalize.pkl           copied from the source's, when it has one (unchanged statistics)
+    repaired-repair/           the report folder (``report_dir``)
+        repair.json            the same record, with provenance
+        repair.png|svg         the rounds as lines: solved and violation %, train / test / held out
+        labels.npz             the aggregated labelled states
+        round1.zip ...         each completed round's agent (vecnormalize.pkl beside them if any)
+        round0/ ... roundN/    evaluation check (report.json, counterexamples, trajectories.npz)
+                               and, for rounds >= 1, the repair rollouts' check under repair/
+
+Every file is written atomically; the source zip is only read. An interrupted repair
+leaves the source and every completed round's zip and record intact.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from certify.envs.base import EnvModel
+from certify.errors import CertifyError
+
+__all__ = ["LabelSet", "RepairConfig", "RepairError", "RepairRun", "RoundRecord", "SplitScore",
+           "UnsupportedAlgorithmError", "report_dir_for", "repair"]
+
+Notify = Callable[[str], None]
+
+
+class RepairError(CertifyError, ValueError):
+    """A repair that cannot run: bad settings, an unwritable output, nothing the planner could label."""
+
+
+try:  # re-exported: refusals of an agent's algorithm are repair errors to the caller too
+    from certify.agents.finetune import UnsupportedAlgorithmError
+except ImportError:  # pragma: no cover - torch missing
+    UnsupportedAlgorithmError = RepairError  # type: ignore[misc,assignment]
+
+LABELS = ("plan", "first")
+
+
+@dataclass(frozen=True)
+class RepairConfig:
+    """Settings of a repair (recorded in repair.json).
+
+    Attributes:
+        tasks: the tasks to repair and evaluate on (default: the family's test tasks); training
+            tasks are always rolled out as well (for "training tasks still solved").
+        holdout: tasks of ``tasks`` never labelled: evaluated and reported separately.
+        rounds: repair rounds.
+        seed: seeds the evaluation starts (as ``certify check --seed``), and, derived from it, the
+            repair rollouts' starts, the subsampling, the planner and the fine-tuning.
+        episodes: evaluation episodes per task.
+        repair_episodes: rollouts per task and round that counterexamples come from.
+        states_per_round: planning calls per round (candidates subsampled to this many).
+        label: "plan" (every state along the plan, DAgger-style) or "first" (the first action).
+        planner: the oracle planner (``planners.registry``).
+        fit_steps, batch_size, lr, reg_weight: fine-tuning (``TunablePolicy.fit``).
+        threshold: a task passes at at most this violation %.
+    """
+
+    tasks: tuple[int, ...] | None = None
+    holdout: tuple[int, ...] = ()
+    rounds: int = 3
+    seed: int = 0
+    episodes: int = 2
+    repair_episodes: int = 2
+    states_per_round: int = 40
+    label: str = "plan"
+    planner: str = "casadi"
+    fit_steps: int = 600
+    batch_size: int = 256
+    lr: float = 3e-4
+    reg_weight: float = 1.0
+    threshold: float = 10.0
+
+    def validate(self) -> None:
+        if self.rounds < 1:
+            raise RepairError(f"--rounds must be at least 1, got {self.rounds}")
+        if self.episodes < 1 or self.repair_episodes < 1:
+            raise RepairError("episodes and repair episodes must be at least 1")
+        if self.states_per_round < 1:
+            raise RepairError(f"--states-per-round must be at least 1, got {self.states_per_round}")
+        if self.label not in LABELS:
+            raise RepairError(f"--label must be one of {', '.join(LABELS)}, got {self.label!r}")
+        if self.fit_steps < 1 or self.batch_size < 1 or not self.lr > 0 or self.reg_weight < 0:
+            raise RepairError("fit steps, batch size and learning rate must be positive, reg weight non-negative")
+
+    def repair_seed(self, round_index: int) -> int:
+        """Start-state seed of round ``round_index``'s repair rollouts: disjoint from evaluation seeds 0..9999."""
+        return 10_000 + 100 * int(self.seed) + int(round_index)
+
+
+# --- records ---------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SplitScore:
+    """One group of tasks (training, repair/test, held out) in one evaluation."""
+
+    tasks: int
+    tasks_solved: int
+    trajectories: int
+    solved: int
+    transitions: int
+    violations: int
+    violation_pct: float
+    certified: int
+
+
+@dataclass
+class RoundRecord:
+    """One round: the evaluation after it (round 0: the source agent) and what the round did.
+
+    Attributes:
+        round: 0 for the source agent, then 1..rounds.
+        train, test, holdout: evaluation scores (training tasks; repair tasks; held-out tasks or None).
+        candidates: candidate states found in the repair rollouts (flagged + failed-episode states).
+        planned: planning calls (the subsample).
+        labelled_from: states the planner solved from (each a labelled state, or a plan of them).
+        skipped: states the planner could not solve from (counted, not labelled).
+        labelled: labelled states added this round; labelled_total: aggregated so far.
+        regularized: states of the regularization term.
+        fit: the fine-tuning log (``certify.agents.finetune.FitLog``) as a dict.
+        seconds: wall time of the round (rollouts, checks, planning, fine-tuning, evaluation).
+        zip: the round's agent file (None for round 0: the source).
+    """
+
+    round: int
+    train: SplitScore
+    test: SplitScore
+    holdout: SplitScore | None = None
+    candidates: int = 0
+    planned: int = 0
+    labelled_from: int = 0
+    skipped: int = 0
+    labelled: int = 0
+    labelled_total: int = 0
+    regularized: int = 0
+    fit: dict | None = None
+    seconds: float = 0.0
+    zip: str | None = None
+
+
+@dataclass
+class LabelSet:
+    """Labelled states aggregated over rounds: (state, elapsed step, task) -> the oracle's action."""
+
+    states: np.ndarray
+    steps: np.ndarray
+    task_index: np.ndarray
+    actions: np.ndarray
+    round: np.ndarray
+
+    @classmethod
+    def empty(cls, state_dim: int, action_dim: int) -> LabelSet:
+        return cls(np.zeros((0, state_dim)), np.zeros(0, np.int64), np.zeros(0, np.int64),
+                   np.zeros((0, action_dim)), np.zeros(0, np.int64))
+
+    def __len__(self) -> int:
+        return int(self.steps.size)
+
+    def extend(self, other: LabelSet) -> LabelSet:
+        return LabelSet(*(np.concatenate([a, b]) for a, b in zip(dataclasses.astuple(self), dataclasses.astuple(other),
+                                                                 strict=True)))
+
+    def save(self, path: Path) -> Path:
+        from certify.files import atomic_path
+
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, **asdict(self))
+        return path
+
+
+@dataclass
+class RepairRun:
+    """What ``repair`` did: the records per round, the files, the final agent's path."""
+
+    rounds: list[RoundRecord]
+    output: Path
+    report_dir: Path
+    record: dict
+    files: list[Path] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+# --- small pieces ----------------------------------------------------------------------------------------------
+
+
+def report_dir_for(output: str | os.PathLike) -> Path:
+    """The default report folder of an output zip: ``repaired.zip`` -> ``repaired-repair/`` beside it."""
+    output = Path(output)
+    return output.with_name(f"{output.stem}-repair")
+
+
+def _say(notify: Notify | None, message: str) -> None:
+    if notify is not None:
+        notify(message)
+
+
+def _writable(folder: Path, what: str) -> None:
+    """Refuse (one line) unless files can be created in ``folder`` (made if missing)."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".certify-probe-"):
+            pass
+    except OSError as e:
+        raise RepairError(f"{what} {folder}: cannot write there ({e.strerror or e})") from None
+
+
+def _split_score(result, ts, tasks: Sequence[int]) -> SplitScore:
+    """Scores of the tasks ``tasks`` in one check (CheckResult ``result`` of trajectory set ``ts``)."""
+    wanted = set(int(i) for i in tasks)
+    rows = [t for t in result.tasks if t.index in wanted]
+    sel = np.isin(ts.task_index, list(wanted))
+    certified = (result.trajectory_violations == 0) & ts.solved
+    v = sum(t.violations[2] + t.violations[3] for t in rows)
+    n = sum(t.transitions for t in rows)
+    return SplitScore(tasks=len(rows), tasks_solved=sum(t.solved == t.trajectories for t in rows),
+                      trajectories=int(sel.sum()), solved=int(ts.solved[sel].sum()), transitions=int(n),
+                      violations=int(v), violation_pct=100.0 * v / max(n, 1), certified=int(certified[sel].sum()))
+
+
+def _states_at(ts, traj: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return ts.states[ts.state_offsets[traj] + t]
+
+
+def _candidates(ts, result, model: EnvModel, allowed: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """(trajectory, t) of every flagged state and every state of a failed episode, of tasks ``allowed``.
+
+    Only states with an action after them (not the last state), that violate no constraint
+    and lie outside the goal: the states a corrective action can be planned from.
+    """
+    from verifiers.counterexamples import counterexamples
+
+    cx = counterexamples(result)
+    traj, t = [cx.trajectory], [cx.t]
+    for k in np.flatnonzero(~ts.solved):
+        traj.append(np.full(ts.lengths[k] - 1, k))
+        t.append(np.arange(ts.lengths[k] - 1))
+    traj, t = np.concatenate(traj).astype(np.int64), np.concatenate(t).astype(np.int64)
+    pairs = np.unique(np.stack([traj, t], axis=1), axis=0).reshape(-1, 2)
+    traj, t = pairs[:, 0], pairs[:, 1]
+    keep = (t < ts.lengths[traj] - 1) & np.isin(ts.task_index[traj], list(allowed))
+    traj, t = traj[keep], t[keep]
+    s = _states_at(ts, traj, t)
+    ok = ~np.asarray(model.violates(s), dtype=bool) & ~ts.goal_mask[ts.state_offsets[traj] + t]
+    return traj[ok], t[ok]
+
+
+def _subsample(traj: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of ``k`` candidates spread over trajectories: one random state of each, then a second, ..."""
+    perm = rng.permutation(traj.size)
+    rank = np.zeros(traj.size, np.int64)
+    seen: dict[int, int] = {}
+    for pos in perm:  # rank of each candidate among its trajectory's, in random order
+        rank[pos] = seen.get(int(traj[pos]), 0)
+        seen[int(traj[pos])] = rank[pos] + 1
+    order = np.lexsort((np.argsort(perm), rank))
+    return np.sort(order[:k])
+
+
+def _label(planner, model: EnvModel, ts, traj: np.ndarray, t: np.ndarray, how: str, seed: int,
+           round_index: int) -> tuple[LabelSet, int]:
+    """Plan from every (trajectory, t) state to its task's goal within the remaining horizon; (labels, skipped)."""
+    from planners.registry import episode_seed
+
+    family = model.family()
+    out = LabelSet.empty(model.state_dim, model.action_dim)
+    skipped = 0
+    for k, (j, tj) in enumerate(zip(traj.tolist(), t.tolist(), strict=True)):
+        task = family.task(int(ts.task_index[j]))
+        remaining = task.horizon - tj
+        if remaining < 1:
+            skipped += 1
+            continue
+        start = _states_at(ts, np.array([j]), np.array([tj]))[0]
+        res = planner.plan(start, dataclasses.replace(task, horizon=remaining),
+                           seed=episode_seed(seed, task.index, 1000 * round_index + k))
+        if not res.success or res.trajectory.n_transitions == 0:
+            skipped += 1
+            continue
+        plan = res.trajectory
+        n = plan.n_transitions if how == "plan" else 1
+        out = out.extend(LabelSet(states=plan.states[:n], steps=tj + np.arange(n), task_index=np.full(n, task.index),
+                                  actions=plan.actions[:n], round=np.full(n, round_index)))
+    return out, skipped
+
+
+def _evaluate(agent, model: EnvModel, bundle, config: RepairConfig, groups: dict[str, list[int]], out_dir: Path,
+              label: str) -> tuple[dict[str, SplitScore | None], Any]:
+    """Roll out on the evaluation starts of every group's tasks, check, score each group."""
+    from certify.evaluation import check_trajectories
+
+    tasks = sorted({i for g in groups.values() for i in g})
+    ts = agent.rollout(model, tasks, episodes=config.episodes, seed=config.seed)
+    run = check_trajectories(ts, bundle.certificate, out_dir, threshold=config.threshold, agent=label,
+                             certificate_path=bundle.path, seeds={"rollout": config.seed}, plots=False)
+    ts.save(out_dir / "trajectories.npz")
+    scores = {name: (_split_score(run.result, ts, g) if g else None) for name, g in groups.items()}
+    return scores, run
+
+
+# --- the repair ------------------------------------------------------------------------------------------------
+
+
+def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.PathLike,
+           certificate: str | os.PathLike | None = None, config: RepairConfig | None = None,
+           report_dir: str | os.PathLike | None = None, notify: Notify | None = None,
+           on_round: Callable[[RoundRecord], None] | None = None) -> RepairRun:
+    """Repair the SB3 agent at ``agent_path`` with counterexamples and oracle labels; write it to ``output``.
+
+    Args:
+        agent_path: the source agent zip (only read).
+        model: its environment model.
+        output: the repaired agent's zip (see the module docstring for the files beside it).
+        certificate: a certificate file (default: the environment's oracle-trained one, cached).
+        config: the settings (``RepairConfig``).
+        report_dir: the report folder (default ``report_dir_for(output)``).
+        notify: receives one-line progress messages; on_round: receives each ``RoundRecord`` as it completes.
+    Raises ``RepairError`` (and ``UnsupportedAlgorithmError``, ``AgentLoadError``) with a one-line message.
+    """
+    import torch
+
+    from certify.agents.finetune import load_tunable
+    from certify.certificates import certificate_sha256
+    from certify.evaluation import check_trajectories, resolve_certificates, task_indices
+    from certify.files import sha256_file
+    from certify.reports import provenance, write_json
+    from planners.registry import get_planner
+
+    t_start = time.perf_counter()
+    config = config or RepairConfig()
+    config.validate()
+    family = model.family()
+    agent_path, output = Path(agent_path), Path(output)
+    report_dir = Path(report_dir) if report_dir is not None else report_dir_for(output)
+
+    # --- inputs and outputs, refused before any work -----------------------------------------------------------
+    if output.suffix.lower() != ".zip":
+        raise RepairError(f"-o {output}: the repaired agent's file must end in .zip")
+    if not agent_path.is_file():
+        raise RepairError(f"--agent {agent_path}: no such file")
+    if output.resolve() == agent_path.resolve():
+        raise RepairError(f"-o {output}: the output would overwrite the source agent")
+    tasks = task_indices(model, list(config.tasks) if config.tasks is not None else None,
+                         default=family.test_indices)
+    holdout = sorted(set(config.holdout))
+    if not set(holdout) <= set(tasks):
+        raise RepairError(f"--holdout {holdout}: held-out tasks must be among --tasks {tasks[0]}..{tasks[-1]}")
+    repair_tasks = [i for i in tasks if i not in holdout and i not in family.train_indices]
+    train_tasks = family.train_indices
+    if not repair_tasks:
+        raise RepairError(f"no test task of --tasks {tasks[0]}..{tasks[-1]} is left outside --holdout to take "
+                          "counterexamples from")
+    _writable(output.parent, "-o")
+    _writable(report_dir, "--report-dir")
+    source_sha = sha256_file(agent_path)
+    tunable = load_tunable(agent_path, model)
+    vec_path = tunable.loaded.files.get("vecnormalize")
+    if vec_path is not None:  # the statistics go beside every zip written; never over someone else's
+        for folder in (output.parent, report_dir):
+            there = folder / "vecnormalize.pkl"
+            if there.is_file() and there.resolve() != Path(vec_path).resolve() \
+                    and sha256_file(there) != sha256_file(vec_path):
+                raise RepairError(f"{there} exists and differs from the source's {vec_path}: write the repaired "
+                                  "agent to another folder")
+    (bundle,) = resolve_certificates(model, [certificate] if certificate else [], notify=notify)
+    planner = get_planner(config.planner, model)
+    groups = {"train": train_tasks, "test": [i for i in tasks if i not in holdout and i not in train_tasks],
+              "holdout": holdout}
+    label_tasks = sorted(set(train_tasks) | set(repair_tasks))
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng([config.seed, 14])
+
+    record: dict[str, Any] = {
+        "source": {"path": str(agent_path), "sha256": source_sha, "algorithm": tunable.algorithm,
+                   "description": tunable.loaded.describe()},
+        "env": model.name,
+        "certificate": {"path": str(bundle.path), "sha256": certificate_sha256(bundle.path), "label": bundle.label},
+        "settings": {**asdict(config), "tasks": tasks, "holdout": holdout, "repair_tasks": repair_tasks,
+                     "train_tasks": train_tasks},
+        "seeds": {"evaluation": config.seed, "repair_rollouts": [config.repair_seed(r) for r in
+                                                                 range(1, config.rounds + 1)]},
+        "output": str(output),
+        "report_dir": str(report_dir),
+        "rounds": [],
+        "completed_rounds": 0,
+    }
+    rounds: list[RoundRecord] = []
+    files: list[Path] = []
+
+    def save_record(final: bool) -> None:
+        record["rounds"] = [asdict(r) for r in rounds]
+        record["completed_rounds"] = len(rounds) - 1
+        record["finished"] = final
+        record["seconds"] = time.perf_counter() - t_start
+        write_json(report_dir / "repair.json", {**record, "provenance": provenance(
+            seeds=record["seeds"], inputs={"agent": agent_path, "certificate": bundle.path})})
+
+    # --- round 0: the source agent, evaluated ----------------------------------------------------------------
+    t0 = time.perf_counter()
+    scores, _ = _evaluate(tunable.agent(), model, bundle, config, groups, report_dir / "round0", "source")
+    rounds.append(RoundRecord(0, scores["train"], scores["test"], scores["holdout"], seconds=time.perf_counter() - t0))
+    _report(notify, rounds[-1], on_round)
+    save_record(False)
+
+    labels = LabelSet.empty(model.state_dim, model.action_dim)
+    reg_obs = reg_targets = None
+    reg_count = 0
+    for r in range(1, config.rounds + 1):
+        t0 = time.perf_counter()
+        current = tunable.agent(name=f"round{r - 1}")
+
+        # 1. roll out (repair starts, never the evaluation's) and 2. check
+        ts = current.rollout(model, label_tasks, episodes=config.repair_episodes, seed=config.repair_seed(r))
+        check = check_trajectories(ts, bundle.certificate, report_dir / f"round{r}" / "repair", agent=current.name,
+                                   threshold=config.threshold, certificate_path=bundle.path,
+                                   seeds={"rollout": config.repair_seed(r)}, plots=False)
+        if reg_obs is None:  # the source agent's own solved, certified trajectories: keep its actions there
+            good = ts.solved & (check.result.trajectory_violations == 0)
+            flat, traj = ts.transition_index()
+            sel = good[traj]
+            steps = flat[sel] - ts.state_offsets[traj[sel]]
+            reg_obs = tunable.observations(ts.states[flat[sel]], steps, ts.task_index[traj[sel]])
+            reg_targets = tunable.mean_output(reg_obs)
+            reg_count = int(sel.sum())
+        cand_traj, cand_t = _candidates(ts, check.result, model, label_tasks)
+
+        # 3. label: the oracle's corrective actions from a subsample of the candidates
+        pick = _subsample(cand_traj, config.states_per_round, rng)
+        new, skipped = _label(planner, model, ts, cand_traj[pick], cand_t[pick], config.label, config.seed, r)
+        labels = labels.extend(new)
+        files.append(labels.save(report_dir / "labels.npz"))
+        _say(notify, f"round {r}: {cand_traj.size} candidate states, planned from {pick.size}, {skipped} skipped, "
+                     f"{len(new)} labelled ({len(labels)} in all)")
+        if len(labels) == 0:
+            raise RepairError(f"round {r}: the {config.planner} planner could not label any of {pick.size} "
+                              f"candidate states ({cand_traj.size} found): nothing to fine-tune on")
+
+        # 4. fine-tune on everything labelled so far, regularized towards the source's actions
+        obs = tunable.observations(labels.states, labels.steps, labels.task_index)
+        fit = tunable.fit(obs, tunable.to_policy_units(labels.actions), reg_obs, reg_targets,
+                          steps=config.fit_steps, batch_size=config.batch_size, lr=config.lr,
+                          reg_weight=config.reg_weight, seed=config.seed * 1000 + r)
+
+        # 5. re-check on the evaluation starts; write the round's agent
+        round_zip = tunable.save(report_dir / f"round{r}.zip")
+        if vec_path is not None:
+            _copy_statistics(Path(vec_path), report_dir)
+        scores, _ = _evaluate(tunable.agent(name=f"round{r}"), model, bundle, config, groups, report_dir / f"round{r}",
+                              f"round{r}")
+        rounds.append(RoundRecord(r, scores["train"], scores["test"], scores["holdout"], candidates=int(cand_traj.size),
+                                  planned=int(pick.size), labelled_from=int(pick.size - skipped), skipped=int(skipped),
+                                  labelled=len(new), labelled_total=len(labels), regularized=reg_count,
+                                  fit=asdict(fit), seconds=time.perf_counter() - t0, zip=str(round_zip)))
+        files.append(round_zip)
+        _report(notify, rounds[-1], on_round)
+        save_record(False)
+
+    # --- the final agent, its record, the figure ---------------------------------------------------------------
+    final = tunable.save(output)
+    if vec_path is not None:
+        _copy_statistics(Path(vec_path), output.parent)
+    record["output_sha256"] = sha256_file(final)
+    save_record(True)
+    beside = write_json(output.with_suffix(".json"), {k: v for k, v in record.items()})
+    figure = plot_rounds(rounds, report_dir / "repair", title=f"repair of {agent_path.name} on {model.name}")
+    files = [final, beside, report_dir / "repair.json", *figure, *files]
+    return RepairRun(rounds=rounds, output=final, report_dir=report_dir, record=record,
+                     files=list(dict.fromkeys(files)), seconds=time.perf_counter() - t_start)
+
+
+def _copy_statistics(vec_path: Path, folder: Path) -> None:
+    """Copy the source's vecnormalize.pkl into ``folder`` (atomically; nothing to do where it already is)."""
+    from certify.files import atomic_path
+
+    dest = folder / "vecnormalize.pkl"
+    if dest.exists() and dest.resolve() == vec_path.resolve():
+        return
+    with atomic_path(dest) as tmp:
+        shutil.copyfile(vec_path, tmp)
+
+
+def _report(notify: Notify | None, rec: RoundRecord, on_round: Callable[[RoundRecord], None] | None) -> None:
+    if on_round is not None:
+        on_round(rec)
+    _say(notify, f"round {rec.round}: test {rec.test.solved}/{rec.test.trajectories} solved, "
+                 f"{rec.test.violation_pct:.2f} % violations; training {rec.train.solved}/{rec.train.trajectories}"
+                 + (f"; held out {rec.holdout.solved}/{rec.holdout.trajectories}, {rec.holdout.violation_pct:.2f} %"
+                    if rec.holdout is not None else ""))
+
+
+def plot_rounds(rounds: Sequence[RoundRecord], stem: str | os.PathLike, title: str = "repair") -> list[Path]:
+    """Two panels over rounds: share of trajectories solved and violation %, for train, test and held-out tasks."""
+    from certify.plots import FORMATS, _pyplot, _save
+
+    plt = _pyplot()
+    fig, (ax_s, ax_v) = plt.subplots(1, 2, figsize=(9, 3.4))
+    x = [r.round for r in rounds]
+    for name, color in (("train", "tab:blue"), ("test", "tab:green"), ("holdout", "tab:orange")):
+        got = [getattr(r, name) for r in rounds]
+        if any(g is None for g in got):
+            continue
+        ax_s.plot(x, [100.0 * g.solved / max(g.trajectories, 1) for g in got], "o-", color=color, label=name)
+        ax_v.plot(x, [g.violation_pct for g in got], "o-", color=color, label=name)
+    ax_s.set(xlabel="round", ylabel="trajectories solved (%)", ylim=(-5, 105), xticks=x)
+    ax_v.set(xlabel="round", ylabel="violation %", xticks=x)
+    ax_v.set_ylim(bottom=0)
+    ax_s.legend(loc="lower right", fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    try:
+        return _save(fig, stem, FORMATS)
+    finally:
+        plt.close(fig)
