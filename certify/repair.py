@@ -47,7 +47,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import shutil
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -237,13 +236,14 @@ def _say(notify: Notify | None, message: str) -> None:
 
 
 def _writable(folder: Path, what: str) -> None:
-    """Refuse (one line) unless files can be created in ``folder`` (made if missing)."""
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".certify-probe-"):
-            pass
-    except OSError as e:
-        raise RepairError(f"{what} {folder}: cannot write there ({e.strerror or e})") from None
+    """Refuse (one line) unless ``folder`` exists as a writable folder or can be made; nothing is created."""
+    probe = folder.absolute()
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise RepairError(f"{what} {folder}: cannot write there ({probe} is not a folder)")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise RepairError(f"{what} {folder}: cannot write there (permission denied on {probe})")
 
 
 def _split_score(result, ts, tasks: Sequence[int]) -> SplitScore:

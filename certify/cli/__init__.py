@@ -42,7 +42,7 @@ def _root(
 
 
 # modules of this package that define commands (each has ``register(app)``)
-COMMANDS = ["rollout", "plan", "train", "check", "train_agent", "verify", "compare", "demo"]
+COMMANDS = ["rollout", "plan", "train", "check", "train_agent", "verify", "compare", "demo", "repair"]
 
 
 def _register() -> None:

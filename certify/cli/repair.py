@@ -1,0 +1,95 @@
+"""``certify repair``: counterexample-guided repair of an SB3 agent; prints a table per round.
+
+The work is the library's (``certify.repair.repair``): rounds of roll out -> check -> label
+(oracle plans from flagged and failed states) -> fine-tune -> re-check, the repaired zip,
+its record and the report folder (``repaired.zip`` -> ``repaired-repair/`` unless
+``--report-dir`` names one).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from certify.cli.common import callbacks, console, fail, tasks_option
+
+
+def rounds_table(rounds, threshold: float) -> Table:
+    """One row per round: test tasks and trajectories solved, violation %, training solved, held out, labels, s."""
+    holdout = any(r.holdout is not None for r in rounds)
+    table = Table(title="repair rounds (round 0: the source agent; solved/all)")
+    cols = ["round", "test tasks", "test traj.", "test viol. %", "train tasks"]
+    cols += ["held-out traj.", "held-out viol. %"] if holdout else []
+    cols += ["labelled new/all", "skipped", "s"]
+    for col in cols:
+        table.add_column(col, justify="right")
+    for r in rounds:
+        row = [str(r.round), f"{r.test.tasks_solved}/{r.test.tasks}", f"{r.test.solved}/{r.test.trajectories}",
+               f"{r.test.violation_pct:.2f}", _train_cell(r.train)]
+        if holdout:
+            h = r.holdout
+            row += [f"{h.solved}/{h.trajectories}", f"{h.violation_pct:.2f}"] if h is not None else ["-", "-"]
+        row += [f"{r.labelled}/{r.labelled_total}" if r.round else "-", str(r.skipped) if r.round else "-",
+                f"{r.seconds:.1f}"]
+        table.add_row(*row)
+    return table
+
+
+def _train_cell(score) -> str:
+    text = f"{score.tasks_solved}/{score.tasks}"
+    return text if score.tasks_solved == score.tasks else f"[red]{text}[/]"
+
+
+def repair_command(
+    agent: Path = typer.Option(..., "--agent", help="the SB3 agent zip to repair (loaded safely; never modified)"),
+    env: str = typer.Option("parking", "--env", help="environment of the agent"),
+    certificate: Path | None = typer.Option(None, "--certificate", help="certificate file (default: the env's "
+                                            "oracle-trained certificate, cached)"),
+    output: Path = typer.Option(..., "-o", "--output", help="the repaired agent's zip"),
+    report_dir: Path | None = typer.Option(None, "--report-dir", help="report folder (default: OUTPUT's stem "
+                                           "+ '-repair' beside it)"),
+    tasks: str | None = typer.Option(None, "--tasks", help="tasks to repair and evaluate on (default: the test "
+                                     "tasks)"),
+    holdout: str | None = typer.Option(None, "--holdout", help="tasks of --tasks never labelled, reported "
+                                       "separately (honest generalization)"),
+    rounds: int = typer.Option(3, "--rounds", min=1, help="repair rounds"),
+    seed: int = typer.Option(0, "--seed", help="seeds the evaluation starts and, derived, everything else"),
+    episodes: int = typer.Option(2, "--episodes", min=1, help="evaluation episodes per task"),
+    states: int = typer.Option(40, "--states-per-round", min=1, help="planning calls per round (subsample)"),
+    label: str = typer.Option("plan", "--label", help="plan: label every state along each oracle plan "
+                              "(DAgger-style); first: the flagged state with the plan's first action"),
+    planner: str = typer.Option("casadi", "--planner", help="oracle planner"),
+    fit_steps: int = typer.Option(600, "--fit-steps", min=1, help="fine-tuning gradient steps per round"),
+    reg_weight: float = typer.Option(1.0, "--reg-weight", min=0.0, help="weight of keeping the source's actions "
+                                     "on its solved, certified trajectories"),
+    threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
+) -> None:
+    """Repair an agent with its counterexamples: oracle labels from flagged and failed states, then fine-tuning."""
+    from certify.envs import make_model
+    from certify.evaluation import TaskRangeError, task_indices
+    from certify.repair import RepairConfig, repair
+
+    model = make_model(env)
+    indices = tasks_option(model, tasks, default=model.family().test_indices)
+    try:
+        held = task_indices(model, holdout) if holdout else []
+    except TaskRangeError as e:
+        fail(f"--holdout: {e}")
+    config = RepairConfig(tasks=tuple(indices), holdout=tuple(held), rounds=rounds, seed=seed, episodes=episodes,
+                          states_per_round=states, label=label, planner=planner, fit_steps=fit_steps,
+                          reg_weight=reg_weight, threshold=threshold)
+    run = repair(agent, model, output, certificate=certificate, config=config, report_dir=report_dir,
+                 notify=callbacks(quiet)["notify"])
+    console.print(rounds_table(run.rounds, threshold))
+    last, first = run.rounds[-1], run.rounds[0]
+    console.print(f"test trajectories solved {first.test.solved}/{first.test.trajectories} -> "
+                  f"{last.test.solved}/{last.test.trajectories}, violations {first.test.violation_pct:.2f} % -> "
+                  f"{last.test.violation_pct:.2f} %, in {run.seconds:.0f} s")
+    console.print(f"wrote {run.output} (record {run.output.with_suffix('.json')}), report {run.report_dir}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("repair")(repair_command)

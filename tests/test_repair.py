@@ -1,0 +1,149 @@
+"""Counterexample-guided repair (``certify.repair``, ``certify repair``): short runs and refusals."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from certify.cli import main
+from certify.files import sha256_file
+
+PPO_TIME = Path(__file__).resolve().parents[1] / "examples" / "agents" / "ppo_time.zip"
+
+
+def _short(tmp_path: Path, cert_path: Path, *extra: str) -> list[str]:
+    """A repair of ppo_time small enough for a test: one round, failing tasks 17-19, 4 planning calls."""
+    return ["repair", "--agent", str(PPO_TIME), "--env", "parking", "--certificate", str(cert_path),
+            "--tasks", "17-19", "--rounds", "1", "--episodes", "1", "--states-per-round", "4", "--fit-steps", "40",
+            "-o", str(tmp_path / "out" / "repaired.zip"), "-q", *extra]
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory, cert_path):
+    tmp = tmp_path_factory.mktemp("repair")
+    before = sha256_file(PPO_TIME)
+    code = main(_short(tmp, cert_path, "--holdout", "19"))
+    return tmp, before, code
+
+
+def test_short_repair_writes_a_zip_both_loaders_read_alike(short_run, parking):
+    from stable_baselines3 import PPO
+
+    from certify.agents import load_agent
+
+    tmp, before, code = short_run
+    assert code == 0
+    out = tmp / "out" / "repaired.zip"
+    assert sha256_file(PPO_TIME) == before  # the source is never modified
+    with zipfile.ZipFile(PPO_TIME) as a, zipfile.ZipFile(out) as b:
+        assert a.namelist() == b.namelist()
+        assert a.read("certify.json") == b.read("certify.json") and a.read("data") == b.read("data")
+        assert a.read("policy.pth") != b.read("policy.pth")
+    safe = load_agent(str(out), parking)
+    stock = PPO.load(out, device="cpu")
+    rng = np.random.default_rng(0)
+    states = parking.family().task(18).init.sample(16, rng)
+    steps = rng.integers(0, 100, size=16)
+    obs = safe.policy.agent_obs(parking.observe(states), steps)
+    np.testing.assert_allclose(safe.policy(parking.observe(states), steps), stock.predict(obs, deterministic=True)[0],
+                               rtol=0, atol=1e-6)
+    source = load_agent(str(PPO_TIME), parking)
+    assert not np.allclose(source.policy(parking.observe(states), steps), safe.policy(parking.observe(states), steps))
+
+
+def test_short_repair_records_provenance_rounds_and_holdout(short_run):
+    tmp, before, _ = short_run
+    record = json.loads((tmp / "out" / "repaired.json").read_text())
+    assert record["source"]["sha256"] == before and record["certificate"]["sha256"]
+    assert record["output_sha256"] == sha256_file(tmp / "out" / "repaired.zip")
+    assert record["settings"]["holdout"] == [19] and record["settings"]["repair_tasks"] == [17, 18]
+    assert record["completed_rounds"] == 1 and record["finished"] is True
+    r0, r1 = record["rounds"]
+    assert r0["round"] == 0 and r0["holdout"]["tasks"] == 1 and r0["test"]["tasks"] == 2
+    assert r1["planned"] == 4 and r1["labelled_from"] + r1["skipped"] == 4 and r1["labelled"] > 0
+    labels = np.load(tmp / "out" / "repaired-repair" / "labels.npz")
+    assert set(np.unique(labels["task_index"])) <= {0, 1, 2, 3, 4, 17, 18}  # never a held-out task
+    report = tmp / "out" / "repaired-repair"
+    full = json.loads((report / "repair.json").read_text())
+    assert full["provenance"]["inputs"]["agent"]["sha256"] == before
+    for name in ("repair.png", "repair.svg", "round1.zip", "round0/report.json", "round1/report.json",
+                 "round1/repair/counterexamples.parquet"):
+        assert (report / name).is_file(), name
+
+
+def test_unsupported_algorithms_are_one_line_exit_2(tmp_path, cert_path, capsys):
+    from sb3_contrib import ARS
+    from stable_baselines3 import DQN
+
+    ars = tmp_path / "ars.zip"
+    ARS("LinearPolicy", gym.make("certify/Parking-v0"), seed=0, device="cpu").save(ars)
+    dqn = tmp_path / "dqn.zip"
+    DQN("MlpPolicy", gym.make("CartPole-v1"), learning_starts=8, buffer_size=64, seed=0, device="cpu",
+        policy_kwargs={"net_arch": [8]}).save(dqn)
+    for path, words in ((ars, "ARS agent cannot be fine-tuned"), (dqn, "discrete-action")):
+        before = sha256_file(path)
+        args = _short(tmp_path, cert_path)
+        args[args.index(str(PPO_TIME))] = str(path)
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and words in err and "Traceback" not in err, err
+        assert sha256_file(path) == before
+    assert not (tmp_path / "out" / "repaired.zip").exists()
+
+
+def test_bad_outputs_are_one_line_exit_2(tmp_path, cert_path, capsys):
+    blocker = tmp_path / "a-file"  # a folder that cannot be made (its parent is a file), even for root
+    blocker.write_text("")
+    cases = [(["-o", str(blocker / "sub" / "r.zip")], "cannot write there"),
+             (["-o", str(tmp_path / "r.txt")], "must end in .zip"),
+             (["-o", str(PPO_TIME)], "overwrite the source"),
+             (["--report-dir", str(blocker / "report")], "cannot write there"),
+             (["--holdout", "3"], "held-out tasks must be among"),
+             (["--holdout", "17-19"], "no test task")]
+    for extra, words in cases:
+        args = _short(tmp_path, cert_path)
+        if extra[0] == "-o":
+            args[args.index("-o") + 1] = extra[1]
+        else:
+            args += extra
+        assert main(args) == 2, extra
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and words in err and "Traceback" not in err, (extra, err)
+    assert not list(tmp_path.glob("out/*.zip"))
+
+
+@pytest.mark.parametrize("algo", ["SAC", "TD3"])
+def test_off_policy_actor_is_fine_tuned_and_saved_for_stock_load(tmp_path, parking, algo):
+    """SAC/TD3: cloning moves the actor's deterministic action to the targets; the zip loads in stock SB3 alike."""
+    import stable_baselines3 as sb3
+
+    from certify.agents import load_agent
+    from certify.agents.finetune import load_tunable
+
+    src = tmp_path / f"{algo}.zip"
+    cls = getattr(sb3, algo)
+    cls("MlpPolicy", gym.make("certify/Parking-v0"), learning_starts=1000, buffer_size=100, seed=0, device="cpu",
+        policy_kwargs={"net_arch": [32, 32]}).save(src)
+    before = sha256_file(src)
+    tunable = load_tunable(src, parking)
+    rng = np.random.default_rng(0)
+    states = parking.family().task(2).init.sample(64, rng)
+    obs = tunable.observations(states, np.zeros(64, np.int64), np.full(64, 2))
+    target = np.tile([0.5, -0.25], (64, 1))
+    start = np.abs(tunable.actions(obs) - target).mean()
+    tunable.fit(obs, tunable.to_policy_units(target), steps=150, lr=3e-3, seed=0)
+    assert np.abs(tunable.actions(obs) - target).mean() < 0.25 * start
+    out = tunable.save(tmp_path / "tuned" / "tuned.zip")
+    assert sha256_file(src) == before
+    stock = cls.load(out, device="cpu")
+    safe = load_agent(str(out), parking)
+    np.testing.assert_allclose(stock.predict(obs, deterministic=True)[0], safe.policy(parking.observe(states)),
+                               atol=1e-6)
+    if algo == "TD3":  # the target actor follows the fine-tuned actor
+        for a, b in zip(stock.policy.actor.parameters(), stock.policy.actor_target.parameters(), strict=True):
+            assert np.array_equal(a.detach().numpy(), b.detach().numpy())
