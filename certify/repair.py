@@ -22,12 +22,20 @@ The loop, one round at a time (CleanRL-like; round 0 only evaluates the source a
    training tasks, the repair tasks and the held-out tasks, check, record a ``RoundRecord``,
    and write the round's zip.
 
+Which round's agent becomes the output (``keep``): "best" (default) picks it on validation
+rollouts, never on the evaluation: every round's agent (and the source) is also rolled out
+from one fixed set of validation starts of the training and repair tasks (seeded apart from
+the evaluation's and the repair rollouts'), and the best is the one that solves the most
+validation episodes, then with the fewest violations (later rounds win ties).
+Behaviour cloning can undo a good round with the next one's few new labels; this keeps
+the good one without looking at the evaluation. "last" takes the last round's agent.
+
 With ``holdout``, no state of a held-out task is ever labelled or regularized on: the
 held-out tasks measure generalization and are reported separately.
 
 Files (``repair`` writes them; ``-o repaired.zip`` in the CLI):
 
-    repaired.zip               the repaired agent: the source zip with policy.pth replaced
+    repaired.zip               the repaired agent (the kept round's): the source zip with policy.pth replaced
     repaired.json              the repair record (settings, seeds, hashes, rounds)
     vecnormalize.pkl           copied from the source's, when it has one (unchanged statistics)
     repaired-repair/           the report folder (``report_dir``)
@@ -35,8 +43,9 @@ Files (``repair`` writes them; ``-o repaired.zip`` in the CLI):
         repair.png|svg         the rounds as lines: solved and violation %, train / test / held out
         labels.npz             the aggregated labelled states
         round1.zip ...         each completed round's agent (vecnormalize.pkl beside them if any)
-        round0/ ... roundN/    evaluation check (report.json, counterexamples, trajectories.npz)
-                               and, for rounds >= 1, the repair rollouts' check under repair/
+        round0/ ... roundN/    evaluation check (report.json, counterexamples, trajectories.npz),
+                               the validation rollouts' check under validation/ and, for rounds
+                               >= 1, the repair rollouts' check under repair/
 
 Every file is written atomically; the source zip is only read. An interrupted repair
 leaves the source and every completed round's zip and record intact.
@@ -74,6 +83,7 @@ except ImportError:  # pragma: no cover - torch missing
     UnsupportedAlgorithmError = RepairError  # type: ignore[misc,assignment]
 
 LABELS = ("plan", "first")
+KEEP = ("best", "last")
 
 
 @dataclass(frozen=True)
@@ -94,6 +104,7 @@ class RepairConfig:
         planner: the oracle planner (``planners.registry``).
         fit_steps, batch_size, lr, reg_weight: fine-tuning (``TunablePolicy.fit``).
         threshold: a task passes at at most this violation %.
+        keep: which round's agent is written to the output: "best" (on validation rollouts) or "last".
     """
 
     tasks: tuple[int, ...] | None = None
@@ -110,6 +121,7 @@ class RepairConfig:
     lr: float = 3e-4
     reg_weight: float = 1.0
     threshold: float = 10.0
+    keep: str = "best"
 
     def validate(self) -> None:
         if self.rounds < 1:
@@ -118,6 +130,8 @@ class RepairConfig:
             raise RepairError("episodes and repair episodes must be at least 1")
         if self.states_per_round < 1:
             raise RepairError(f"--states-per-round must be at least 1, got {self.states_per_round}")
+        if self.keep not in KEEP:
+            raise RepairError(f"--keep must be one of {', '.join(KEEP)}, got {self.keep!r}")
         if self.label not in LABELS:
             raise RepairError(f"--label must be one of {', '.join(LABELS)}, got {self.label!r}")
         if self.fit_steps < 1 or self.batch_size < 1 or not self.lr > 0 or self.reg_weight < 0:
@@ -126,6 +140,11 @@ class RepairConfig:
     def repair_seed(self, round_index: int) -> int:
         """Start-state seed of round ``round_index``'s repair rollouts: disjoint from evaluation seeds 0..9999."""
         return 10_000 + 100 * int(self.seed) + int(round_index)
+
+    @property
+    def validation_seed(self) -> int:
+        """Start-state seed of the validation rollouts that pick the output round (``keep="best"``)."""
+        return 10_000 + 100 * int(self.seed) + 99
 
 
 # --- records ---------------------------------------------------------------------------------------------------
@@ -152,6 +171,7 @@ class RoundRecord:
     Attributes:
         round: 0 for the source agent, then 1..rounds.
         train, test, holdout: evaluation scores (training tasks; repair tasks; held-out tasks or None).
+        validation: the round's agent on the validation starts (training and repair tasks).
         candidates: candidate states found in the repair rollouts (flagged + failed-episode states).
         planned: planning calls (the subsample).
         labelled_from: states the planner solved from (each a labelled state, or a plan of them).
@@ -167,6 +187,7 @@ class RoundRecord:
     train: SplitScore
     test: SplitScore
     holdout: SplitScore | None = None
+    validation: SplitScore | None = None
     candidates: int = 0
     planned: int = 0
     labelled_from: int = 0
@@ -211,9 +232,10 @@ class LabelSet:
 
 @dataclass
 class RepairRun:
-    """What ``repair`` did: the records per round, the files, the final agent's path."""
+    """What ``repair`` did: the records per round, the round written to ``output``, the files."""
 
     rounds: list[RoundRecord]
+    kept: int
     output: Path
     report_dir: Path
     record: dict
@@ -325,18 +347,37 @@ def _label(planner, model: EnvModel, ts, traj: np.ndarray, t: np.ndarray, how: s
     return out, skipped
 
 
-def _evaluate(agent, model: EnvModel, bundle, config: RepairConfig, groups: dict[str, list[int]], out_dir: Path,
-              label: str) -> tuple[dict[str, SplitScore | None], Any]:
-    """Roll out on the evaluation starts of every group's tasks, check, score each group."""
+def _rollout_check(agent, model: EnvModel, bundle, tasks: Sequence[int], episodes: int, seed: int,
+                   threshold: float, out_dir: Path, label: str, save: bool = True):
+    """Roll ``agent`` out on ``tasks`` from starts seeded by ``seed``, check it, write the check (and rollouts)."""
     from certify.evaluation import check_trajectories
 
+    ts = agent.rollout(model, tasks, episodes=episodes, seed=seed)
+    run = check_trajectories(ts, bundle.certificate, out_dir, threshold=threshold, agent=label,
+                             certificate_path=bundle.path, seeds={"rollout": seed}, plots=False)
+    if save:
+        ts.save(out_dir / "trajectories.npz")
+    return ts, run
+
+
+def _evaluate(agent, model: EnvModel, bundle, config: RepairConfig, groups: dict[str, list[int]], out_dir: Path,
+              label: str) -> dict[str, SplitScore | None]:
+    """Evaluation (seed ``config.seed``) and validation (``config.validation_seed``) scores of one agent."""
     tasks = sorted({i for g in groups.values() for i in g})
-    ts = agent.rollout(model, tasks, episodes=config.episodes, seed=config.seed)
-    run = check_trajectories(ts, bundle.certificate, out_dir, threshold=config.threshold, agent=label,
-                             certificate_path=bundle.path, seeds={"rollout": config.seed}, plots=False)
-    ts.save(out_dir / "trajectories.npz")
+    ts, run = _rollout_check(agent, model, bundle, tasks, config.episodes, config.seed, config.threshold, out_dir,
+                             label)
     scores = {name: (_split_score(run.result, ts, g) if g else None) for name, g in groups.items()}
-    return scores, run
+    known = sorted(set(groups["train"]) | set(groups["test"]))
+    ts, run = _rollout_check(agent, model, bundle, known, config.repair_episodes, config.validation_seed,
+                             config.threshold, out_dir / "validation", label, save=False)
+    scores["validation"] = _split_score(run.result, ts, known)
+    return scores
+
+
+def _rank(rec: RoundRecord) -> tuple:
+    """Validation ranking (never the evaluation's): episodes solved, then fewer violations, then the later round."""
+    v = rec.validation
+    return (v.solved, -v.violation_pct, rec.round) if v is not None else (-1, -100.0, rec.round)
 
 
 # --- the repair ------------------------------------------------------------------------------------------------
@@ -438,8 +479,9 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
 
     # --- round 0: the source agent, evaluated ----------------------------------------------------------------
     t0 = time.perf_counter()
-    scores, _ = _evaluate(tunable.agent(), model, bundle, config, groups, report_dir / "round0", "source")
-    rounds.append(RoundRecord(0, scores["train"], scores["test"], scores["holdout"], seconds=time.perf_counter() - t0))
+    scores = _evaluate(tunable.agent(), model, bundle, config, groups, report_dir / "round0", "source")
+    rounds.append(RoundRecord(0, scores["train"], scores["test"], scores["holdout"], scores["validation"],
+                              seconds=time.perf_counter() - t0))
     _report(notify, rounds[-1], on_round)
     save_record(False)
 
@@ -486,9 +528,10 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
         round_zip = tunable.save(report_dir / f"round{r}.zip")
         if vec_path is not None:
             _copy_statistics(Path(vec_path), report_dir)
-        scores, _ = _evaluate(tunable.agent(name=f"round{r}"), model, bundle, config, groups, report_dir / f"round{r}",
-                              f"round{r}")
-        rounds.append(RoundRecord(r, scores["train"], scores["test"], scores["holdout"], candidates=int(cand_traj.size),
+        scores = _evaluate(tunable.agent(name=f"round{r}"), model, bundle, config, groups, report_dir / f"round{r}",
+                           f"round{r}")
+        rounds.append(RoundRecord(r, scores["train"], scores["test"], scores["holdout"], scores["validation"],
+                                  candidates=int(cand_traj.size),
                                   planned=int(pick.size), labelled_from=int(pick.size - skipped), skipped=int(skipped),
                                   labelled=len(new), labelled_total=len(labels), regularized=reg_count,
                                   fit=asdict(fit), seconds=time.perf_counter() - t0, zip=str(round_zip)))
@@ -497,7 +540,11 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
         save_record(False)
 
     # --- the final agent, its record, the figure ---------------------------------------------------------------
-    final = tunable.save(output)
+    kept = max(rounds, key=_rank).round if config.keep == "best" \
+        else rounds[-1].round
+    final = _copy_file(agent_path if kept == 0 else report_dir / f"round{kept}.zip", output)
+    record["kept_round"] = kept
+    _say(notify, f"writing round {kept}'s agent ({'best on validation' if config.keep == 'best' else 'last'})")
     if vec_path is not None:
         _copy_statistics(Path(vec_path), output.parent)
     record["output_sha256"] = sha256_file(final)
@@ -505,19 +552,24 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
     beside = write_json(output.with_suffix(".json"), {k: v for k, v in record.items()})
     figure = plot_rounds(rounds, report_dir / "repair", title=f"repair of {agent_path.name} on {model.name}")
     files = [final, beside, report_dir / "repair.json", *figure, *files]
-    return RepairRun(rounds=rounds, output=final, report_dir=report_dir, record=record,
+    return RepairRun(rounds=rounds, kept=kept, output=final, report_dir=report_dir, record=record,
                      files=list(dict.fromkeys(files)), seconds=time.perf_counter() - t_start)
 
 
-def _copy_statistics(vec_path: Path, folder: Path) -> None:
-    """Copy the source's vecnormalize.pkl into ``folder`` (atomically; nothing to do where it already is)."""
+def _copy_file(source: Path, dest: Path) -> Path:
+    """Copy ``source`` to ``dest`` atomically (nothing to do where they are the same file)."""
     from certify.files import atomic_path
 
-    dest = folder / "vecnormalize.pkl"
-    if dest.exists() and dest.resolve() == vec_path.resolve():
-        return
+    if dest.exists() and dest.resolve() == source.resolve():
+        return dest
     with atomic_path(dest) as tmp:
-        shutil.copyfile(vec_path, tmp)
+        shutil.copyfile(source, tmp)
+    return dest
+
+
+def _copy_statistics(vec_path: Path, folder: Path) -> None:
+    """Copy the source's vecnormalize.pkl into ``folder`` (unchanged statistics: the network's input is the same)."""
+    _copy_file(vec_path, folder / "vecnormalize.pkl")
 
 
 def _report(notify: Notify | None, rec: RoundRecord, on_round: Callable[[RoundRecord], None] | None) -> None:

@@ -19,7 +19,7 @@ PPO_TIME = Path(__file__).resolve().parents[1] / "examples" / "agents" / "ppo_ti
 def _short(tmp_path: Path, cert_path: Path, *extra: str) -> list[str]:
     """A repair of ppo_time small enough for a test: one round, failing tasks 17-19, 4 planning calls."""
     return ["repair", "--agent", str(PPO_TIME), "--env", "parking", "--certificate", str(cert_path),
-            "--tasks", "17-19", "--rounds", "1", "--episodes", "1", "--states-per-round", "4", "--fit-steps", "40",
+            "--tasks", "17-19", "--rounds", "1", "--episodes", "1", "--repair-episodes", "1", "--states-per-round", "4", "--fit-steps", "40",
             "-o", str(tmp_path / "out" / "repaired.zip"), "-q", *extra]
 
 
@@ -27,7 +27,7 @@ def _short(tmp_path: Path, cert_path: Path, *extra: str) -> list[str]:
 def short_run(tmp_path_factory, cert_path):
     tmp = tmp_path_factory.mktemp("repair")
     before = sha256_file(PPO_TIME)
-    code = main(_short(tmp, cert_path, "--holdout", "19"))
+    code = main(_short(tmp, cert_path, "--holdout", "19", "--keep", "last"))
     return tmp, before, code
 
 
@@ -62,8 +62,9 @@ def test_short_repair_records_provenance_rounds_and_holdout(short_run):
     assert record["source"]["sha256"] == before and record["certificate"]["sha256"]
     assert record["output_sha256"] == sha256_file(tmp / "out" / "repaired.zip")
     assert record["settings"]["holdout"] == [19] and record["settings"]["repair_tasks"] == [17, 18]
-    assert record["completed_rounds"] == 1 and record["finished"] is True
+    assert record["completed_rounds"] == 1 and record["finished"] is True and record["kept_round"] == 1
     r0, r1 = record["rounds"]
+    assert r0["validation"]["tasks"] == 7 and r1["validation"]["trajectories"] == 7  # training tasks + 17, 18
     assert r0["round"] == 0 and r0["holdout"]["tasks"] == 1 and r0["test"]["tasks"] == 2
     assert r1["planned"] == 4 and r1["labelled_from"] + r1["skipped"] == 4 and r1["labelled"] > 0
     labels = np.load(tmp / "out" / "repaired-repair" / "labels.npz")
@@ -72,7 +73,7 @@ def test_short_repair_records_provenance_rounds_and_holdout(short_run):
     full = json.loads((report / "repair.json").read_text())
     assert full["provenance"]["inputs"]["agent"]["sha256"] == before
     for name in ("repair.png", "repair.svg", "round1.zip", "round0/report.json", "round1/report.json",
-                 "round1/repair/counterexamples.parquet"):
+                 "round1/repair/counterexamples.parquet", "round1/validation/report.json"):
         assert (report / name).is_file(), name
 
 

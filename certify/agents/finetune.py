@@ -149,7 +149,8 @@ class TunablePolicy:
 
         Targets are in policy units (``to_policy_units``), divided by the per-dimension scale.
         Minibatches of ``batch_size`` are drawn (seeded) from each set at every step; only the
-        parameters the action depends on receive gradients (Adam, fresh each call).
+        parameters the action depends on receive gradients (Adam, fresh each call, learning rate
+        decayed from ``lr`` to zero on a cosine).
         """
         import torch
 
@@ -166,6 +167,8 @@ class TunablePolicy:
             yr = torch.as_tensor(np.asarray(reg_targets, dtype=np.float32))
         params = [p for p in self.net.parameters() if p.requires_grad]
         opt = torch.optim.Adam(params, lr=lr)
+        # cosine decay to zero: the last steps move the weights little, so the result is not one noisy Adam step
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(int(steps), 1))
         clone = reg = torch.zeros(())
         for _ in range(int(steps)):
             idx = torch.as_tensor(gen.integers(0, n, size=min(batch_size, n)))
@@ -178,6 +181,7 @@ class TunablePolicy:
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+            sched.step()
         if self.algorithm in _TARGET_ACTORS:
             self.net.actor_target.load_state_dict(self.net.actor.state_dict())
         log = FitLog(steps=int(steps), clone_loss=float(clone.detach()), reg_loss=float(reg.detach()),

@@ -16,17 +16,20 @@ from rich.table import Table
 from certify.cli.common import callbacks, console, fail, tasks_option
 
 
-def rounds_table(rounds, threshold: float) -> Table:
-    """One row per round: test tasks and trajectories solved, violation %, training solved, held out, labels, s."""
+def rounds_table(rounds, kept: int) -> Table:
+    """One row per round: test tasks and trajectories solved, violation %, training solved, held out, labels, s.
+
+    The kept round (the one written to the output) is marked with ``*``.
+    """
     holdout = any(r.holdout is not None for r in rounds)
-    table = Table(title="repair rounds (round 0: the source agent; solved/all)")
+    table = Table(title="repair rounds (round 0: the source agent; * the round written; solved/all)")
     cols = ["round", "test tasks", "test traj.", "test viol. %", "train tasks"]
     cols += ["held-out traj.", "held-out viol. %"] if holdout else []
     cols += ["labelled new/all", "skipped", "s"]
     for col in cols:
         table.add_column(col, justify="right")
     for r in rounds:
-        row = [str(r.round), f"{r.test.tasks_solved}/{r.test.tasks}", f"{r.test.solved}/{r.test.trajectories}",
+        row = [f"{r.round}{' *' if r.round == kept else ''}", f"{r.test.tasks_solved}/{r.test.tasks}", f"{r.test.solved}/{r.test.trajectories}",
                f"{r.test.violation_pct:.2f}", _train_cell(r.train)]
         if holdout:
             h = r.holdout
@@ -57,6 +60,8 @@ def repair_command(
     rounds: int = typer.Option(3, "--rounds", min=1, help="repair rounds"),
     seed: int = typer.Option(0, "--seed", help="seeds the evaluation starts and, derived, everything else"),
     episodes: int = typer.Option(2, "--episodes", min=1, help="evaluation episodes per task"),
+    repair_episodes: int = typer.Option(2, "--repair-episodes", min=1, help="rollouts per task and round that "
+                                        "counterexamples come from (and validation episodes)"),
     states: int = typer.Option(40, "--states-per-round", min=1, help="planning calls per round (subsample)"),
     label: str = typer.Option("plan", "--label", help="plan: label every state along each oracle plan "
                               "(DAgger-style); first: the flagged state with the plan's first action"),
@@ -64,6 +69,8 @@ def repair_command(
     fit_steps: int = typer.Option(600, "--fit-steps", min=1, help="fine-tuning gradient steps per round"),
     reg_weight: float = typer.Option(1.0, "--reg-weight", min=0.0, help="weight of keeping the source's actions "
                                      "on its solved, certified trajectories"),
+    keep: str = typer.Option("best", "--keep", help="which round's agent to write: best (on validation rollouts, "
+                             "never the evaluation) or last"),
     threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
 ) -> None:
@@ -79,15 +86,16 @@ def repair_command(
     except TaskRangeError as e:
         fail(f"--holdout: {e}")
     config = RepairConfig(tasks=tuple(indices), holdout=tuple(held), rounds=rounds, seed=seed, episodes=episodes,
+                          repair_episodes=repair_episodes,
                           states_per_round=states, label=label, planner=planner, fit_steps=fit_steps,
-                          reg_weight=reg_weight, threshold=threshold)
+                          reg_weight=reg_weight, threshold=threshold, keep=keep)
     run = repair(agent, model, output, certificate=certificate, config=config, report_dir=report_dir,
                  notify=callbacks(quiet)["notify"])
-    console.print(rounds_table(run.rounds, threshold))
-    last, first = run.rounds[-1], run.rounds[0]
+    console.print(rounds_table(run.rounds, run.kept))
+    last, first = run.rounds[run.kept], run.rounds[0]
     console.print(f"test trajectories solved {first.test.solved}/{first.test.trajectories} -> "
                   f"{last.test.solved}/{last.test.trajectories}, violations {first.test.violation_pct:.2f} % -> "
-                  f"{last.test.violation_pct:.2f} %, in {run.seconds:.0f} s")
+                  f"{last.test.violation_pct:.2f} % (round {run.kept}), in {run.seconds:.0f} s")
     console.print(f"wrote {run.output} (record {run.output.with_suffix('.json')}), report {run.report_dir}")
 
 

@@ -1,0 +1,276 @@
+"""Benchmark of ``certify repair``: how far counterexample-guided repair takes failing agents, and how fast.
+
+    python benchmarks/repair.py [--env parking|reacher|fetch|all] [--seeds 5] [--holdout-seeds 5] \
+        [-o results/repair]
+
+- parking: the shipped ``examples/agents/ppo_time.zip`` (fails test tasks 17-19 by collision),
+  repaired with the default settings (3 rounds, tasks 5-19) for each seed 0..seeds-1, and
+  again with ``--holdout 13-19`` (counterexamples from tasks 5-12 only) for each seed
+  0..holdout_seeds-1. The seed seeds the evaluation starts, the repair rollouts, the
+  subsampling, the planner and the fine-tuning; the source agent is the same.
+- reacher, fetch: no failing SB3 agent is shipped, so a small one is trained here first (SB3
+  PPO on the family's training tasks, a short budget; ``train_reacher`` / ``train_fetch``; the
+  zip is kept in the output folder and reused), then repaired once per seed.
+
+Prints per round and per seed, then the final round's mean with a 95 % t interval over
+seeds (scipy.stats.t; a zero-width interval where every seed agrees), and the goals
+(ppo_time: >= 29/30 test trajectories solved, <= 1 % violations, training tasks all solved,
+under 5 minutes). Writes ``benchmark.json`` (records, statistics, provenance), ``summary.md``
+and ``repair_rounds.png|svg`` (per seed: test solved and violation % over rounds) under ``-o``.
+Torch runs on one thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+PPO_TIME = ROOT / "examples" / "agents" / "ppo_time.zip"
+GOALS = {"test_solved": 29, "violation_pct": 1.0, "seconds": 300.0}
+
+
+# --- failing agents for the families that ship none --------------------------------------------------------------
+def train_reacher(path: Path, seed: int = 0, timesteps: int = 60_000) -> Path:
+    """SB3 PPO (ReLU 128x128) on Reacher's training tasks 0-3 over the batched numpy dynamics; a short budget."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from certify.agents.vec_env import TaskFamilyVecEnv
+    from certify.envs import make_model
+
+    if path.is_file():
+        return path
+    model = make_model("reacher")
+    env = TaskFamilyVecEnv(model, model.family().train_indices, n_envs=8, seed=seed)
+    agent = PPO("MlpPolicy", env, n_steps=256, batch_size=256, policy_kwargs={"net_arch": [128, 128],
+                "activation_fn": torch.nn.ReLU}, seed=seed, device="cpu", verbose=0)
+    agent.learn(timesteps)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    agent.save(path)
+    return path
+
+
+def train_fetch(path: Path, seed: int = 0, timesteps: int = 20_000) -> Path:
+    """SB3 PPO (MultiInputPolicy, 64x64) on Fetch's training tasks 0-3 in MuJoCo; a short budget."""
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from certify.envs import make_model
+
+    if path.is_file():
+        return path
+    train = make_model("fetch").family().train_indices
+
+    class TrainingTasks(gym.Wrapper):
+        """Each episode on a training task drawn at random (seeded)."""
+
+        def __init__(self, env, k: int):
+            super().__init__(env)
+            self.rng = np.random.default_rng([seed, k])
+
+        def reset(self, **kwargs):
+            options = {**(kwargs.pop("options", None) or {}), "task_index": int(self.rng.choice(train))}
+            return self.env.reset(options=options, **kwargs)
+
+    env = DummyVecEnv([lambda k=k: TrainingTasks(gym.make("certify/FetchReach-v0"), k) for k in range(4)])
+    agent = PPO("MultiInputPolicy", env, n_steps=256, batch_size=256, policy_kwargs={"net_arch": [64, 64]},
+                seed=seed, device="cpu", verbose=0)
+    agent.learn(timesteps)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    agent.save(path)
+    return path
+
+
+# --- runs --------------------------------------------------------------------------------------------------------
+def run_one(env: str, agent: Path, out: Path, seed: int, holdout: tuple[int, ...] = (), **settings) -> dict:
+    """One repair; returns its record (rounds as dicts) plus the wall time."""
+    from certify.envs import make_model
+    from certify.repair import RepairConfig, repair
+
+    model = make_model(env)
+    config = RepairConfig(seed=seed, holdout=holdout, **settings)
+    t0 = time.perf_counter()
+    run = repair(agent, model, out / "repaired.zip", config=config)
+    seconds = time.perf_counter() - t0
+    rounds = [asdict(r) for r in run.rounds]
+    for r in rounds:
+        show = f"  {env} seed {seed} round {r['round']}: test {r['test']['solved']}/{r['test']['trajectories']} " \
+               f"({r['test']['tasks_solved']}/{r['test']['tasks']} tasks) {r['test']['violation_pct']:.2f} %, " \
+               f"train {r['train']['solved']}/{r['train']['trajectories']}"
+        if r["holdout"]:
+            show += f", held out {r['holdout']['solved']}/{r['holdout']['trajectories']} " \
+                    f"{r['holdout']['violation_pct']:.2f} %"
+        print(show + f", labelled {r['labelled']} (skipped {r['skipped']}), {r['seconds']:.1f} s", flush=True)
+    print(f"  {env} seed {seed}: {seconds:.0f} s", flush=True)
+    return {"env": env, "agent": str(agent), "seed": seed, "holdout": list(holdout), "seconds": seconds,
+            "rounds": rounds, "settings": run.record["settings"]}
+
+
+def interval(values) -> dict:
+    """Mean and 95 % t interval over seeds (zero width where all agree, none for a single seed)."""
+    from scipy import stats
+
+    v = np.asarray(values, dtype=float)
+    mean = float(v.mean())
+    if v.size < 2:
+        return {"mean": mean, "low": None, "high": None, "n": int(v.size)}
+    sem = float(stats.sem(v))
+    if sem == 0.0:
+        return {"mean": mean, "low": mean, "high": mean, "n": int(v.size)}
+    low, high = stats.t.interval(0.95, v.size - 1, loc=mean, scale=sem)
+    return {"mean": mean, "low": float(low), "high": float(high), "n": int(v.size)}
+
+
+def statistics(records: list[dict]) -> dict:
+    """Per round: intervals over seeds of test solved, test violation %, train solved, held-out; and seconds."""
+    out: dict = {"seconds": interval([r["seconds"] for r in records])}
+    n_rounds = min(len(r["rounds"]) for r in records)
+    for k in range(n_rounds):
+        rows = [r["rounds"][k] for r in records]
+        stat = {"test_solved": interval([x["test"]["solved"] for x in rows]),
+                "test_trajectories": rows[0]["test"]["trajectories"],
+                "test_tasks_solved": interval([x["test"]["tasks_solved"] for x in rows]),
+                "test_violation_pct": interval([x["test"]["violation_pct"] for x in rows]),
+                "train_solved": interval([x["train"]["solved"] for x in rows]),
+                "train_trajectories": rows[0]["train"]["trajectories"]}
+        if rows[0]["holdout"]:
+            stat["holdout_solved"] = interval([x["holdout"]["solved"] for x in rows])
+            stat["holdout_trajectories"] = rows[0]["holdout"]["trajectories"]
+            stat["holdout_violation_pct"] = interval([x["holdout"]["violation_pct"] for x in rows])
+        out[f"round{k}"] = stat
+    return out
+
+
+def fmt(s: dict, digits: int = 1) -> str:
+    if s["low"] is None:
+        return f"{s['mean']:.{digits}f}"
+    return f"{s['mean']:.{digits}f} [{s['low']:.{digits}f}, {s['high']:.{digits}f}]"
+
+
+def goals(records: list[dict]) -> list[dict]:
+    """Per seed: whether the final round meets the ppo_time goals."""
+    out = []
+    for r in records:
+        last = r["rounds"][-1]
+        out.append({"seed": r["seed"], "test_solved": last["test"]["solved"] >= GOALS["test_solved"],
+                    "violations": last["test"]["violation_pct"] <= GOALS["violation_pct"],
+                    "training_all_solved": last["train"]["solved"] == last["train"]["trajectories"],
+                    "time": r["seconds"] <= GOALS["seconds"]})
+    return out
+
+
+def plot(groups: dict[str, list[dict]], stem: Path) -> list[Path]:
+    from certify.plots import FORMATS, _pyplot, _save
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, len(groups), figsize=(4 * len(groups), 6), squeeze=False)
+    for col, (name, records) in enumerate(groups.items()):
+        ax_s, ax_v = axes[0, col], axes[1, col]
+        for r in records:
+            x = [k["round"] for k in r["rounds"]]
+            for split, color in (("train", "tab:blue"), ("test", "tab:green"), ("holdout", "tab:orange")):
+                if not r["rounds"][0][split]:
+                    continue
+                ax_s.plot(x, [100 * k[split]["solved"] / max(k[split]["trajectories"], 1) for k in r["rounds"]],
+                          "-", color=color, alpha=0.6, label=split if r is records[0] else None)
+                ax_v.plot(x, [k[split]["violation_pct"] for k in r["rounds"]], "-", color=color, alpha=0.6)
+        ax_s.set(title=name, ylabel="trajectories solved (%)", ylim=(-5, 105))
+        ax_v.set(xlabel="round", ylabel="violation %")
+        ax_v.set_ylim(bottom=0)
+        ax_s.legend(fontsize=7, loc="lower right")
+    fig.suptitle("certify repair: one line per seed", fontsize=10)
+    try:
+        return _save(fig, stem, FORMATS)
+    finally:
+        plt.close(fig)
+
+
+def summary_lines(name: str, records: list[dict]) -> list[str]:
+    stats = statistics(records)
+    lines = [f"### {name} ({len(records)} seed(s); {fmt(stats['seconds'], 0)} s per repair)", "",
+             "| round | test traj. solved | test tasks solved | test violation % | training traj. solved |"
+             + (" held-out solved | held-out violation % |" if "holdout_solved" in stats["round0"] else ""),
+             "|---|---|---|---|---|" + ("---|---|" if "holdout_solved" in stats["round0"] else "")]
+    for key, s in stats.items():
+        if not key.startswith("round"):
+            continue
+        row = (f"| {key[5:]} | {fmt(s['test_solved'])} / {s['test_trajectories']} | {fmt(s['test_tasks_solved'])} "
+               f"| {fmt(s['test_violation_pct'], 2)} | {fmt(s['train_solved'])} / {s['train_trajectories']} |")
+        if "holdout_solved" in s:
+            row += f" {fmt(s['holdout_solved'])} / {s['holdout_trajectories']} | {fmt(s['holdout_violation_pct'], 2)} |"
+        lines.append(row)
+    lines += ["", "Per seed (final round): " + "; ".join(
+        f"seed {r['seed']}: test {r['rounds'][-1]['test']['solved']}/{r['rounds'][-1]['test']['trajectories']}, "
+        f"{r['rounds'][-1]['test']['violation_pct']:.2f} %, train {r['rounds'][-1]['train']['solved']}/"
+        f"{r['rounds'][-1]['train']['trajectories']}, {r['seconds']:.0f} s" for r in records), ""]
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    import torch
+
+    from certify.reports import provenance, write_json
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="all", choices=["parking", "reacher", "fetch", "all"])
+    ap.add_argument("--seeds", type=int, default=5, help="repair seeds of ppo_time (parking)")
+    ap.add_argument("--holdout-seeds", type=int, default=5, help="seeds of the --holdout 13-19 repair (parking)")
+    ap.add_argument("--other-seeds", type=int, default=1, help="repair seeds on reacher and fetch")
+    ap.add_argument("-o", "--output", type=Path, default=Path("results/repair"))
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    os.environ.setdefault("CERTIFY_CACHE", str(args.output / "cache"))
+    out = args.output
+    groups: dict[str, list[dict]] = {}
+    if args.env in ("parking", "all"):
+        print(f"parking: repairing {PPO_TIME.name}, tasks 5-19, 3 rounds", flush=True)
+        groups["parking ppo_time"] = [run_one("parking", PPO_TIME, out / "parking" / f"seed{s}", s)
+                                      for s in range(args.seeds)]
+        if args.holdout_seeds:
+            print("parking: --holdout 13-19 (counterexamples from tasks 5-12 only)", flush=True)
+            groups["parking ppo_time, holdout 13-19"] = [
+                run_one("parking", PPO_TIME, out / "parking-holdout" / f"seed{s}", s, holdout=tuple(range(13, 20)))
+                for s in range(args.holdout_seeds)]
+    for env, trainer in (("reacher", train_reacher), ("fetch", train_fetch)):
+        if args.env not in (env, "all"):
+            continue
+        t0 = time.perf_counter()
+        agent = trainer(out / "agents" / f"{env}_ppo.zip")
+        print(f"{env}: failing agent {agent} ({time.perf_counter() - t0:.0f} s to train or find)", flush=True)
+        groups[f"{env} ppo (trained here)"] = [run_one(env, agent, out / env / f"seed{s}", s)
+                                               for s in range(args.other_seeds)]
+
+    lines = ["# certify repair benchmark", "",
+             "Mean over seeds with a 95 % t interval [low, high] (scipy.stats.t); round 0 is the source agent.", ""]
+    for name, records in groups.items():
+        lines += summary_lines(name, records)
+    if "parking ppo_time" in groups:
+        met = goals(groups["parking ppo_time"])
+        lines += ["Goals (ppo_time: >= 29/30 test trajectories solved, <= 1 % violations, training all solved, "
+                  "< 300 s), per seed: " + "; ".join(
+                      f"seed {g['seed']}: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in g.items()
+                                                        if k != "seed") for g in met), ""]
+    out.mkdir(parents=True, exist_ok=True)
+    figure = plot(groups, out / "repair_rounds")
+    lines += [f"![rounds]({figure[0].name})", ""]
+    (out / "summary.md").write_text("\n".join(lines))
+    write_json(out / "benchmark.json", {"records": groups, "statistics": {k: statistics(v) for k, v in groups.items()},
+                                        "goals": GOALS, "provenance": provenance(seeds={"seeds": args.seeds})})
+    print("\n".join(lines))
+    print(json.dumps({"wrote": [str(out / "summary.md"), str(out / "benchmark.json"), *map(str, figure)]}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
