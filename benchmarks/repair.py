@@ -40,7 +40,7 @@ GOALS = {"test_solved": 29, "violation_pct": 1.0, "seconds": 300.0}
 
 
 # --- failing agents for the families that ship none --------------------------------------------------------------
-def train_reacher(path: Path, seed: int = 0, timesteps: int = 60_000) -> Path:
+def train_reacher(path: Path, seed: int = 0, timesteps: int = 200_000) -> Path:
     """SB3 PPO (ReLU 128x128) on Reacher's training tasks 0-3 over the batched numpy dynamics; a short budget."""
     import torch
     from stable_baselines3 import PPO

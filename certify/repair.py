@@ -6,7 +6,7 @@ The loop, one round at a time (CleanRL-like; round 0 only evaluates the source a
    ``holdout``), from start states seeded per round (never the evaluation starts);
 2. check: those trajectories against the certificate (``check_trajectories``); the
    candidates are the flagged states (counterexample transitions) and every state of a
-   failed episode, subsampled to ``states_per_round`` spread over the trajectories;
+   failed episode, ``states_per_round`` of them drawn uniformly (seeded);
 3. label: the oracle planner plans from each candidate state to its task's goal within
    the task's remaining horizon (``dataclasses.replace(task, horizon=N_i - t)``; the plan is
    replay-verified like every oracle trajectory). The state is labelled with the plan's
@@ -116,9 +116,9 @@ class RepairConfig:
     states_per_round: int = 40
     label: str = "plan"
     planner: str = "casadi"
-    fit_steps: int = 600
+    fit_steps: int = 1500
     batch_size: int = 256
-    lr: float = 3e-4
+    lr: float = 1e-3
     reg_weight: float = 1.0
     threshold: float = 10.0
     keep: str = "best"
@@ -308,16 +308,10 @@ def _candidates(ts, result, model: EnvModel, allowed: Sequence[int]) -> tuple[np
     return traj[ok], t[ok]
 
 
-def _subsample(traj: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
-    """Indices of ``k`` candidates spread over trajectories: one random state of each, then a second, ..."""
-    perm = rng.permutation(traj.size)
-    rank = np.zeros(traj.size, np.int64)
-    seen: dict[int, int] = {}
-    for pos in perm:  # rank of each candidate among its trajectory's, in random order
-        rank[pos] = seen.get(int(traj[pos]), 0)
-        seen[int(traj[pos])] = rank[pos] + 1
-    order = np.lexsort((np.argsort(perm), rank))
-    return np.sort(order[:k])
+def _subsample(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
+    """``k`` of ``n`` candidates, uniformly without replacement (so trajectories with more flagged or failed
+    states get more labels), in candidate order."""
+    return np.sort(rng.permutation(n)[:k])
 
 
 def _label(planner, model: EnvModel, ts, traj: np.ndarray, t: np.ndarray, how: str, seed: int,
@@ -335,8 +329,12 @@ def _label(planner, model: EnvModel, ts, traj: np.ndarray, t: np.ndarray, how: s
             skipped += 1
             continue
         start = _states_at(ts, np.array([j]), np.array([tj]))[0]
-        res = planner.plan(start, dataclasses.replace(task, horizon=remaining),
-                           seed=episode_seed(seed, task.index, 1000 * round_index + k))
+        try:
+            res = planner.plan(start, dataclasses.replace(task, horizon=remaining),
+                               seed=episode_seed(seed, task.index, 1000 * round_index + k))
+        except (RuntimeError, ValueError, ArithmeticError):  # a solver's failure on one state skips that state
+            skipped += 1
+            continue
         if not res.success or res.trajectory.n_transitions == 0:
             skipped += 1
             continue
@@ -403,7 +401,7 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
 
     from certify.agents.finetune import load_tunable
     from certify.certificates import certificate_sha256
-    from certify.evaluation import check_trajectories, resolve_certificates, task_indices
+    from certify.evaluation import resolve_certificates, task_indices
     from certify.files import sha256_file
     from certify.reports import provenance, write_json
     from planners.registry import get_planner
@@ -459,8 +457,11 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
         "certificate": {"path": str(bundle.path), "sha256": certificate_sha256(bundle.path), "label": bundle.label},
         "settings": {**asdict(config), "tasks": tasks, "holdout": holdout, "repair_tasks": repair_tasks,
                      "train_tasks": train_tasks},
-        "seeds": {"evaluation": config.seed, "repair_rollouts": [config.repair_seed(r) for r in
-                                                                 range(1, config.rounds + 1)]},
+        "seeds": {"evaluation": config.seed, "validation": config.validation_seed,
+                  "repair_rollouts": [config.repair_seed(r) for r in range(1, config.rounds + 1)],
+                  "fine_tuning": [config.seed * 1000 + r for r in range(1, config.rounds + 1)],
+                  "subsampling": [config.seed, 14], "planner": "planners.registry.episode_seed(seed, task, "
+                                                               "1000 * round + k)"},
         "output": str(output),
         "report_dir": str(report_dir),
         "rounds": [],
@@ -493,10 +494,9 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
         current = tunable.agent(name=f"round{r - 1}")
 
         # 1. roll out (repair starts, never the evaluation's) and 2. check
-        ts = current.rollout(model, label_tasks, episodes=config.repair_episodes, seed=config.repair_seed(r))
-        check = check_trajectories(ts, bundle.certificate, report_dir / f"round{r}" / "repair", agent=current.name,
-                                   threshold=config.threshold, certificate_path=bundle.path,
-                                   seeds={"rollout": config.repair_seed(r)}, plots=False)
+        ts, check = _rollout_check(current, model, bundle, label_tasks, config.repair_episodes,
+                                   config.repair_seed(r), config.threshold, report_dir / f"round{r}" / "repair",
+                                   current.name)
         if reg_obs is None:  # the source agent's own solved, certified trajectories: keep its actions there
             good = ts.solved & (check.result.trajectory_violations == 0)
             flat, traj = ts.transition_index()
@@ -508,7 +508,7 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
         cand_traj, cand_t = _candidates(ts, check.result, model, label_tasks)
 
         # 3. label: the oracle's corrective actions from a subsample of the candidates
-        pick = _subsample(cand_traj, config.states_per_round, rng)
+        pick = _subsample(cand_traj.size, config.states_per_round, rng)
         new, skipped = _label(planner, model, ts, cand_traj[pick], cand_t[pick], config.label, config.seed, r)
         labels = labels.extend(new)
         files.append(labels.save(report_dir / "labels.npz"))

@@ -19,7 +19,8 @@ PPO_TIME = Path(__file__).resolve().parents[1] / "examples" / "agents" / "ppo_ti
 def _short(tmp_path: Path, cert_path: Path, *extra: str) -> list[str]:
     """A repair of ppo_time small enough for a test: one round, failing tasks 17-19, 4 planning calls."""
     return ["repair", "--agent", str(PPO_TIME), "--env", "parking", "--certificate", str(cert_path),
-            "--tasks", "17-19", "--rounds", "1", "--episodes", "1", "--repair-episodes", "1", "--states-per-round", "4", "--fit-steps", "40",
+            "--tasks", "17-19", "--rounds", "1", "--episodes", "1", "--repair-episodes", "1",
+            "--states-per-round", "4", "--fit-steps", "40",
             "-o", str(tmp_path / "out" / "repaired.zip"), "-q", *extra]
 
 
@@ -94,7 +95,25 @@ def test_unsupported_algorithms_are_one_line_exit_2(tmp_path, cert_path, capsys)
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and words in err and "Traceback" not in err, err
         assert sha256_file(path) == before
+    assert not (tmp_path / "out").exists()  # refused before anything was written
+
+
+def test_states_the_planner_cannot_solve_from_are_skipped_and_nothing_labelled_is_refused(tmp_path, cert_path,
+                                                                                          monkeypatch, capsys):
+    import planners.registry
+    from planners.base import PlanResult
+
+    class Hopeless:
+        def plan(self, start, task, seed=0):
+            return PlanResult(False, None, "no plan", 0.0)
+
+    monkeypatch.setattr(planners.registry, "get_planner", lambda name, model: Hopeless())
+    assert main(_short(tmp_path, cert_path)) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "could not label any of 4 candidate states" in err, err
     assert not (tmp_path / "out" / "repaired.zip").exists()
+    record = json.loads((tmp_path / "out" / "repaired-repair" / "repair.json").read_text())
+    assert record["finished"] is False and record["completed_rounds"] == 0  # round 0 (the source) is recorded
 
 
 def test_bad_outputs_are_one_line_exit_2(tmp_path, cert_path, capsys):

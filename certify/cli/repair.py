@@ -29,7 +29,8 @@ def rounds_table(rounds, kept: int) -> Table:
     for col in cols:
         table.add_column(col, justify="right")
     for r in rounds:
-        row = [f"{r.round}{' *' if r.round == kept else ''}", f"{r.test.tasks_solved}/{r.test.tasks}", f"{r.test.solved}/{r.test.trajectories}",
+        row = [f"{r.round}{' *' if r.round == kept else ''}", f"{r.test.tasks_solved}/{r.test.tasks}",
+               f"{r.test.solved}/{r.test.trajectories}",
                f"{r.test.violation_pct:.2f}", _train_cell(r.train)]
         if holdout:
             h = r.holdout
@@ -66,7 +67,8 @@ def repair_command(
     label: str = typer.Option("plan", "--label", help="plan: label every state along each oracle plan "
                               "(DAgger-style); first: the flagged state with the plan's first action"),
     planner: str = typer.Option("casadi", "--planner", help="oracle planner"),
-    fit_steps: int = typer.Option(600, "--fit-steps", min=1, help="fine-tuning gradient steps per round"),
+    fit_steps: int = typer.Option(1500, "--fit-steps", min=1, help="fine-tuning gradient steps per round"),
+    lr: float = typer.Option(1e-3, "--lr", min=0.0, help="fine-tuning learning rate (cosine-decayed to 0)"),
     reg_weight: float = typer.Option(1.0, "--reg-weight", min=0.0, help="weight of keeping the source's actions "
                                      "on its solved, certified trajectories"),
     keep: str = typer.Option("best", "--keep", help="which round's agent to write: best (on validation rollouts, "
@@ -87,7 +89,7 @@ def repair_command(
         fail(f"--holdout: {e}")
     config = RepairConfig(tasks=tuple(indices), holdout=tuple(held), rounds=rounds, seed=seed, episodes=episodes,
                           repair_episodes=repair_episodes,
-                          states_per_round=states, label=label, planner=planner, fit_steps=fit_steps,
+                          states_per_round=states, label=label, planner=planner, fit_steps=fit_steps, lr=lr,
                           reg_weight=reg_weight, threshold=threshold, keep=keep)
     run = repair(agent, model, output, certificate=certificate, config=config, report_dir=report_dir,
                  notify=callbacks(quiet)["notify"])
