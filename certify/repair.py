@@ -483,8 +483,8 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
     scores = _evaluate(tunable.agent(), model, bundle, config, groups, report_dir / "round0", "source")
     rounds.append(RoundRecord(0, scores["train"], scores["test"], scores["holdout"], scores["validation"],
                               seconds=time.perf_counter() - t0))
-    _report(notify, rounds[-1], on_round)
     save_record(False)
+    _report(notify, rounds[-1], on_round)
 
     labels = LabelSet.empty(model.state_dim, model.action_dim)
     reg_obs = reg_targets = None
@@ -536,8 +536,8 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
                                   labelled=len(new), labelled_total=len(labels), regularized=reg_count,
                                   fit=asdict(fit), seconds=time.perf_counter() - t0, zip=str(round_zip)))
         files.append(round_zip)
+        save_record(False)  # before the callback: an interrupt there keeps the round's record
         _report(notify, rounds[-1], on_round)
-        save_record(False)
 
     # --- the final agent, its record, the figure ---------------------------------------------------------------
     kept = max(rounds, key=_rank).round if config.keep == "best" \

@@ -167,3 +167,27 @@ def test_off_policy_actor_is_fine_tuned_and_saved_for_stock_load(tmp_path, parki
     if algo == "TD3":  # the target actor follows the fine-tuned actor
         for a, b in zip(stock.policy.actor.parameters(), stock.policy.actor_target.parameters(), strict=True):
             assert np.array_equal(a.detach().numpy(), b.detach().numpy())
+
+
+def test_an_interrupted_repair_leaves_the_source_and_the_completed_round(tmp_path, cert_path, parking):
+    from certify.agents import load_agent
+    from certify.repair import RepairConfig, repair
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_round_1(rec):
+        if rec.round == 1:
+            raise Stop
+
+    before = sha256_file(PPO_TIME)
+    config = RepairConfig(tasks=(17, 18, 19), rounds=2, episodes=1, repair_episodes=1, states_per_round=2,
+                          fit_steps=10)
+    with pytest.raises(Stop):
+        repair(PPO_TIME, parking, tmp_path / "r.zip", certificate=cert_path, config=config, on_round=stop_after_round_1)
+    assert sha256_file(PPO_TIME) == before
+    assert not (tmp_path / "r.zip").exists()
+    load_agent(str(tmp_path / "r-repair" / "round1.zip"), parking)  # complete and loadable
+    record = json.loads((tmp_path / "r-repair" / "repair.json").read_text())
+    assert record["completed_rounds"] == 1 and record["finished"] is False
+    assert not list(tmp_path.rglob(".*.tmp"))  # no half-written file left behind
