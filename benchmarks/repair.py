@@ -1,7 +1,7 @@
 """Benchmark of ``certify repair``: how far counterexample-guided repair takes failing agents, and how fast.
 
     python benchmarks/repair.py [--env parking|reacher|fetch|all] [--seeds 5] [--holdout-seeds 5] \
-        [-o results/repair]
+        [--other-seeds 3] [--rounds 3] [-o results/repair]
 
 - parking: the shipped ``examples/agents/ppo_time.zip`` (fails test tasks 17-19 by collision),
   repaired with the default settings (3 rounds, tasks 5-19) for each seed 0..seeds-1, and
@@ -113,8 +113,9 @@ def run_one(env: str, agent: Path, out: Path, seed: int, holdout: tuple[int, ...
                     f"{r['holdout']['violation_pct']:.2f} %"
         print(show + f", labelled {r['labelled']} (skipped {r['skipped']}), {r['seconds']:.1f} s", flush=True)
     print(f"  {env} seed {seed}: {seconds:.0f} s", flush=True)
+    print(f"  {env} seed {seed}: kept round {run.kept}", flush=True)
     return {"env": env, "agent": str(agent), "seed": seed, "holdout": list(holdout), "seconds": seconds,
-            "rounds": rounds, "settings": run.record["settings"]}
+            "rounds": rounds, "kept": run.kept, "settings": run.record["settings"]}
 
 
 def interval(values) -> dict:
@@ -132,23 +133,31 @@ def interval(values) -> dict:
     return {"mean": mean, "low": float(low), "high": float(high), "n": int(v.size)}
 
 
+def _round_stats(rows: list[dict]) -> dict:
+    stat = {"n": len(rows), "test_solved": interval([x["test"]["solved"] for x in rows]),
+            "test_trajectories": rows[0]["test"]["trajectories"],
+            "test_tasks_solved": interval([x["test"]["tasks_solved"] for x in rows]),
+            "test_violation_pct": interval([x["test"]["violation_pct"] for x in rows]),
+            "train_solved": interval([x["train"]["solved"] for x in rows]),
+            "train_trajectories": rows[0]["train"]["trajectories"]}
+    if rows[0]["holdout"]:
+        stat["holdout_solved"] = interval([x["holdout"]["solved"] for x in rows])
+        stat["holdout_trajectories"] = rows[0]["holdout"]["trajectories"]
+        stat["holdout_violation_pct"] = interval([x["holdout"]["violation_pct"] for x in rows])
+    return stat
+
+
+def final(record: dict) -> dict:
+    """The round written to the output (``kept``)."""
+    return record["rounds"][record["kept"]]
+
+
 def statistics(records: list[dict]) -> dict:
-    """Per round: intervals over seeds of test solved, test violation %, train solved, held-out; and seconds."""
+    """Per round (over the seeds that ran it) and for the kept round: intervals over seeds; and seconds."""
     out: dict = {"seconds": interval([r["seconds"] for r in records])}
-    n_rounds = min(len(r["rounds"]) for r in records)
-    for k in range(n_rounds):
-        rows = [r["rounds"][k] for r in records]
-        stat = {"test_solved": interval([x["test"]["solved"] for x in rows]),
-                "test_trajectories": rows[0]["test"]["trajectories"],
-                "test_tasks_solved": interval([x["test"]["tasks_solved"] for x in rows]),
-                "test_violation_pct": interval([x["test"]["violation_pct"] for x in rows]),
-                "train_solved": interval([x["train"]["solved"] for x in rows]),
-                "train_trajectories": rows[0]["train"]["trajectories"]}
-        if rows[0]["holdout"]:
-            stat["holdout_solved"] = interval([x["holdout"]["solved"] for x in rows])
-            stat["holdout_trajectories"] = rows[0]["holdout"]["trajectories"]
-            stat["holdout_violation_pct"] = interval([x["holdout"]["violation_pct"] for x in rows])
-        out[f"round{k}"] = stat
+    for k in range(max(len(r["rounds"]) for r in records)):
+        out[f"round{k}"] = _round_stats([r["rounds"][k] for r in records if len(r["rounds"]) > k])
+    out["kept"] = _round_stats([final(r) for r in records])
     return out
 
 
@@ -162,7 +171,7 @@ def goals(records: list[dict]) -> list[dict]:
     """Per seed: whether the final round meets the ppo_time goals."""
     out = []
     for r in records:
-        last = r["rounds"][-1]
+        last = final(r)
         out.append({"seed": r["seed"], "test_solved": last["test"]["solved"] >= GOALS["test_solved"],
                     "violations": last["test"]["violation_pct"] <= GOALS["violation_pct"],
                     "training_all_solved": last["train"]["solved"] == last["train"]["trajectories"],
@@ -203,17 +212,21 @@ def summary_lines(name: str, records: list[dict]) -> list[str]:
              + (" held-out solved | held-out violation % |" if "holdout_solved" in stats["round0"] else ""),
              "|---|---|---|---|---|" + ("---|---|" if "holdout_solved" in stats["round0"] else "")]
     for key, s in stats.items():
-        if not key.startswith("round"):
+        if key == "seconds":
             continue
-        row = (f"| {key[5:]} | {fmt(s['test_solved'])} / {s['test_trajectories']} | {fmt(s['test_tasks_solved'])} "
+        name = "kept" if key == "kept" else f"{key[5:]}" + (f" ({s['n']} seeds)" if s["n"] < len(records) else "")
+        row = (f"| {name} | {fmt(s['test_solved'])} / {s['test_trajectories']} | {fmt(s['test_tasks_solved'])} "
                f"| {fmt(s['test_violation_pct'], 2)} | {fmt(s['train_solved'])} / {s['train_trajectories']} |")
         if "holdout_solved" in s:
             row += f" {fmt(s['holdout_solved'])} / {s['holdout_trajectories']} | {fmt(s['holdout_violation_pct'], 2)} |"
         lines.append(row)
-    lines += ["", "Per seed (final round): " + "; ".join(
-        f"seed {r['seed']}: test {r['rounds'][-1]['test']['solved']}/{r['rounds'][-1]['test']['trajectories']}, "
-        f"{r['rounds'][-1]['test']['violation_pct']:.2f} %, train {r['rounds'][-1]['train']['solved']}/"
-        f"{r['rounds'][-1]['train']['trajectories']}, {r['seconds']:.0f} s" for r in records), ""]
+    lines += ["", "Per seed (the kept round, written to the output): " + "; ".join(
+        f"seed {r['seed']}: round {r['kept']}, test {final(r)['test']['solved']}/{final(r)['test']['trajectories']}, "
+        f"{final(r)['test']['violation_pct']:.2f} %, train {final(r)['train']['solved']}/"
+        f"{final(r)['train']['trajectories']}"
+        + (f", held out {final(r)['holdout']['solved']}/{final(r)['holdout']['trajectories']} "
+           f"{final(r)['holdout']['violation_pct']:.2f} %" if final(r)["holdout"] else "")
+        + f", {r['seconds']:.0f} s" for r in records), ""]
     return lines
 
 
@@ -226,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--env", default="all", choices=["parking", "reacher", "fetch", "all"])
     ap.add_argument("--seeds", type=int, default=5, help="repair seeds of ppo_time (parking)")
     ap.add_argument("--holdout-seeds", type=int, default=5, help="seeds of the --holdout 13-19 repair (parking)")
-    ap.add_argument("--other-seeds", type=int, default=1, help="repair seeds on reacher and fetch")
+    ap.add_argument("--other-seeds", type=int, default=3, help="repair seeds on reacher and fetch")
+    ap.add_argument("--rounds", type=int, default=3, help="repair rounds (the command's default: 3)")
     ap.add_argument("-o", "--output", type=Path, default=Path("results/repair"))
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
@@ -234,13 +248,14 @@ def main(argv: list[str] | None = None) -> int:
     out = args.output
     groups: dict[str, list[dict]] = {}
     if args.env in ("parking", "all"):
-        print(f"parking: repairing {PPO_TIME.name}, tasks 5-19, 3 rounds", flush=True)
-        groups["parking ppo_time"] = [run_one("parking", PPO_TIME, out / "parking" / f"seed{s}", s)
-                                      for s in range(args.seeds)]
+        print(f"parking: repairing {PPO_TIME.name}, tasks 5-19, {args.rounds} rounds", flush=True)
+        groups["parking ppo_time"] = [run_one("parking", PPO_TIME, out / "parking" / f"seed{s}", s,
+                                              rounds=args.rounds) for s in range(args.seeds)]
         if args.holdout_seeds:
             print("parking: --holdout 13-19 (counterexamples from tasks 5-12 only)", flush=True)
             groups["parking ppo_time, holdout 13-19"] = [
-                run_one("parking", PPO_TIME, out / "parking-holdout" / f"seed{s}", s, holdout=tuple(range(13, 20)))
+                run_one("parking", PPO_TIME, out / "parking-holdout" / f"seed{s}", s, holdout=tuple(range(13, 20)),
+                        rounds=args.rounds)
                 for s in range(args.holdout_seeds)]
     for env, trainer in (("reacher", train_reacher), ("fetch", train_fetch)):
         if args.env not in (env, "all"):
@@ -248,11 +263,12 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         agent = trainer(out / "agents" / f"{env}_ppo.zip")
         print(f"{env}: failing agent {agent} ({time.perf_counter() - t0:.0f} s to train or find)", flush=True)
-        groups[f"{env} ppo (trained here)"] = [run_one(env, agent, out / env / f"seed{s}", s)
+        groups[f"{env} ppo (trained here)"] = [run_one(env, agent, out / env / f"seed{s}", s, rounds=args.rounds)
                                                for s in range(args.other_seeds)]
 
     lines = ["# certify repair benchmark", "",
-             "Mean over seeds with a 95 % t interval [low, high] (scipy.stats.t); round 0 is the source agent.", ""]
+             "Mean over seeds with a 95 % t interval [low, high] (scipy.stats.t); round 0 is the source agent; "
+             "'kept' is the round each repair wrote (best on its validation rollouts).", ""]
     for name, records in groups.items():
         lines += summary_lines(name, records)
     if "parking ppo_time" in groups:

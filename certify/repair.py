@@ -13,6 +13,8 @@ The loop, one round at a time (CleanRL-like; round 0 only evaluates the source a
    first action (``label="first"``) or every state along the plan with the plan's action
    there (``label="plan"``, DAgger-style, the default). States the planner cannot solve
    from are skipped and counted; a round that labels nothing stops the repair;
+   A round whose repair rollouts have no flagged or failed state ends the repair early (the
+   previous round's agent is clean there; more cloning would only drift);
 4. fine-tune: behaviour cloning on all labelled states so far (aggregated over rounds),
    in the policy's own observation space (transform, VecNormalize, elapsed time as the
    agent sees them), plus a regularization term that keeps the actions on the source
@@ -466,6 +468,7 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
         "report_dir": str(report_dir),
         "rounds": [],
         "completed_rounds": 0,
+        "stopped_early": None,
     }
     rounds: list[RoundRecord] = []
     files: list[Path] = []
@@ -506,6 +509,10 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
             reg_targets = tunable.mean_output(reg_obs)
             reg_count = int(sel.sum())
         cand_traj, cand_t = _candidates(ts, check.result, model, label_tasks)
+        if cand_traj.size == 0 and len(labels):  # clean on its repair rollouts: more cloning would only drift
+            _say(notify, f"round {r}: no flagged or failed state in the repair rollouts; stopping after round {r - 1}")
+            record["stopped_early"] = r - 1
+            break
 
         # 3. label: the oracle's corrective actions from a subsample of the candidates
         pick = _subsample(cand_traj.size, config.states_per_round, rng)
