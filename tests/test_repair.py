@@ -191,3 +191,38 @@ def test_an_interrupted_repair_leaves_the_source_and_the_completed_round(tmp_pat
     record = json.loads((tmp_path / "r-repair" / "repair.json").read_text())
     assert record["completed_rounds"] == 1 and record["finished"] is False
     assert not list(tmp_path.rglob(".*.tmp"))  # no half-written file left behind
+
+
+def test_vecnormalize_statistics_are_applied_and_carried_over(tmp_path, cert_path, parking):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from certify.agents import load_agent
+    from certify.agents.finetune import load_tunable
+    from certify.repair import RepairConfig, repair
+
+    src = tmp_path / "src"
+    src.mkdir()
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("certify/Parking-v0")]))
+    venv.reset()
+    for _ in range(20):  # some statistics
+        venv.step(np.array([venv.action_space.sample()]))
+    PPO("MlpPolicy", venv, n_steps=16, batch_size=16, seed=0, device="cpu", policy_kwargs={"net_arch": [16]}) \
+        .save(src / "ppo.zip")
+    venv.save(src / "vecnormalize.pkl")
+    tunable = load_tunable(src / "ppo.zip", parking)
+    states = parking.family().task(5).init.sample(4, np.random.default_rng(0))
+    expected = np.clip((parking.observe(states) - venv.obs_rms.mean) / np.sqrt(venv.obs_rms.var + venv.epsilon),
+                       -venv.clip_obs, venv.clip_obs)
+    np.testing.assert_allclose(tunable.observations(states, np.zeros(4, np.int64), np.full(4, 5)), expected,
+                               rtol=1e-5, atol=1e-5)
+    config = RepairConfig(tasks=(5, 6), rounds=1, episodes=1, repair_episodes=1, states_per_round=2, fit_steps=5,
+                          keep="last")
+    run = repair(src / "ppo.zip", parking, tmp_path / "out" / "r.zip", certificate=cert_path, config=config)
+    assert (tmp_path / "out" / "vecnormalize.pkl").read_bytes() == (src / "vecnormalize.pkl").read_bytes()
+    assert (run.report_dir / "vecnormalize.pkl").is_file()  # beside the round zips
+    repaired = load_agent(str(run.output), parking)
+    assert repaired.policy.normalizer is not None
+    stock = PPO.load(run.output, device="cpu")
+    np.testing.assert_allclose(repaired.policy(parking.observe(states)),
+                               stock.predict(expected.astype(np.float32), deterministic=True)[0], atol=1e-5)

@@ -92,7 +92,10 @@ class TunablePolicy:
     def agent(self, name: str | None = None) -> PolicyAgent:
         """A deterministic rollout agent acting with the net's current weights (SB3's ``predict``)."""
         policy = replace(self.loaded.policy, predict=self.net.predict, deterministic=True)
-        return replace(self.loaded, name=name or self.loaded.name, policy=policy, rng_context=None)
+        info = dict(self.loaded.info)
+        if self.history:  # the weights are no longer the file's: say so in the rollouts' metadata
+            info.update(sha256=None, fine_tuned_from=self.loaded.info.get("sha256"), fine_tuning_fits=len(self.history))
+        return replace(self.loaded, name=name or self.loaded.name, policy=policy, info=info, rng_context=None)
 
     def observations(self, states: np.ndarray, steps: np.ndarray, task_index: np.ndarray) -> Any:
         """The network's input at ``states`` (n, d), ``steps`` elapsed (n,), of tasks ``task_index`` (n,).
