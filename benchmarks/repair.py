@@ -8,12 +8,16 @@
   again with ``--holdout 13-19`` (counterexamples from tasks 5-12 only) for each seed
   0..holdout_seeds-1. The seed seeds the evaluation starts, the repair rollouts, the
   subsampling, the planner and the fine-tuning; the source agent is the same.
-- reacher, fetch: no failing SB3 agent is shipped, so a small one is trained here first (SB3
-  PPO on the family's training tasks, a short budget; ``train_reacher`` / ``train_fetch``; the
-  zip is kept in the output folder and reused), then repaired once per seed.
+- reacher, fetch: no failing SB3 agent is shipped, so a small one is trained here first and kept
+  in ``OUT/agents/`` (reused when there): Reacher, SB3 PPO (ReLU 128x128, 8 batched envs over the
+  numpy dynamics, 200k steps, seed 0, about 2.5 min) on training tasks 0-3, which solved tasks
+  0, 3, 4, 5 and failed 1, 2, 6-9 (4 episodes each, start seed 0); Fetch, SB3 PPO
+  (MultiInputPolicy 64x64, 4 MuJoCo envs, 20k steps, seed 0, about 2.5 min) on training tasks
+  0-3, which solved 4 of 20 episodes of tasks 0-9 and no test task. Each is repaired once per
+  seed (``--other-seeds``) on its family's test tasks.
 
-Prints per round and per seed, then the final round's mean with a 95 % t interval over
-seeds (scipy.stats.t; a zero-width interval where every seed agrees), and the goals
+Prints per round and per seed, then each round's mean with 95 % intervals over seeds
+(bootstrap percentile and t; zero width where every seed agrees), and the goals
 (ppo_time: >= 29/30 test trajectories solved, <= 1 % violations, training tasks all solved,
 under 5 minutes). Writes ``benchmark.json`` (records, statistics, provenance), ``summary.md``
 and ``repair_rounds.png|svg`` (per seed: test solved and violation % over rounds) under ``-o``.
@@ -119,18 +123,23 @@ def run_one(env: str, agent: Path, out: Path, seed: int, holdout: tuple[int, ...
 
 
 def interval(values) -> dict:
-    """Mean and 95 % t interval over seeds (zero width where all agree, none for a single seed)."""
+    """Mean over seeds with 95 % intervals: bootstrap percentile (``scipy.stats.bootstrap``, 9999 resamples,
+    seeded; it stays within the values seen) and t (``scipy.stats.t``). Zero width where every seed agrees;
+    none for a single seed."""
     from scipy import stats
 
     v = np.asarray(values, dtype=float)
     mean = float(v.mean())
+    out = {"mean": mean, "low": None, "high": None, "t_low": None, "t_high": None, "n": int(v.size)}
     if v.size < 2:
-        return {"mean": mean, "low": None, "high": None, "n": int(v.size)}
-    sem = float(stats.sem(v))
-    if sem == 0.0:
-        return {"mean": mean, "low": mean, "high": mean, "n": int(v.size)}
-    low, high = stats.t.interval(0.95, v.size - 1, loc=mean, scale=sem)
-    return {"mean": mean, "low": float(low), "high": float(high), "n": int(v.size)}
+        return out
+    if np.all(v == v[0]):
+        return {**out, "low": mean, "high": mean, "t_low": mean, "t_high": mean}
+    boot = stats.bootstrap((v,), np.mean, n_resamples=9999, confidence_level=0.95, method="percentile",
+                           rng=np.random.default_rng(0))
+    t_low, t_high = stats.t.interval(0.95, v.size - 1, loc=mean, scale=float(stats.sem(v)))
+    return {**out, "low": float(boot.confidence_interval.low), "high": float(boot.confidence_interval.high),
+            "t_low": float(t_low), "t_high": float(t_high)}
 
 
 def _round_stats(rows: list[dict]) -> dict:
@@ -199,6 +208,7 @@ def plot(groups: dict[str, list[dict]], stem: Path) -> list[Path]:
         ax_v.set_ylim(bottom=0)
         ax_s.legend(fontsize=7, loc="lower right")
     fig.suptitle("certify repair: one line per seed", fontsize=10)
+    fig.tight_layout()
     try:
         return _save(fig, stem, FORMATS)
     finally:
@@ -242,12 +252,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--other-seeds", type=int, default=3, help="repair seeds on reacher and fetch")
     ap.add_argument("--rounds", type=int, default=3, help="repair rounds (the command's default: 3)")
     ap.add_argument("-o", "--output", type=Path, default=Path("results/repair"))
+    ap.add_argument("--from-json", type=Path, default=None, help="rebuild summary.md and the figure from a "
+                    "benchmark.json's records (no repair runs)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     os.environ.setdefault("CERTIFY_CACHE", str(args.output / "cache"))
     out = args.output
     groups: dict[str, list[dict]] = {}
-    if args.env in ("parking", "all"):
+    if args.from_json is not None:
+        groups = json.loads(args.from_json.read_text())["records"]
+    elif args.env in ("parking", "all"):
         print(f"parking: repairing {PPO_TIME.name}, tasks 5-19, {args.rounds} rounds", flush=True)
         groups["parking ppo_time"] = [run_one("parking", PPO_TIME, out / "parking" / f"seed{s}", s,
                                               rounds=args.rounds) for s in range(args.seeds)]
@@ -258,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
                         rounds=args.rounds)
                 for s in range(args.holdout_seeds)]
     for env, trainer in (("reacher", train_reacher), ("fetch", train_fetch)):
-        if args.env not in (env, "all"):
+        if args.env not in (env, "all") or args.from_json is not None:
             continue
         t0 = time.perf_counter()
         agent = trainer(out / "agents" / f"{env}_ppo.zip")
@@ -267,7 +281,8 @@ def main(argv: list[str] | None = None) -> int:
                                                for s in range(args.other_seeds)]
 
     lines = ["# certify repair benchmark", "",
-             "Mean over seeds with a 95 % t interval [low, high] (scipy.stats.t); round 0 is the source agent; "
+             "Mean over seeds with a 95 % bootstrap percentile interval [low, high] (scipy.stats.bootstrap; "
+             "benchmark.json also has t intervals); round 0 is the source agent; "
              "'kept' is the round each repair wrote (best on its validation rollouts).", ""]
     for name, records in groups.items():
         lines += summary_lines(name, records)
