@@ -97,6 +97,25 @@ def train_fetch(path: Path, seed: int = 0, timesteps: int = 20_000) -> Path:
 
 
 # --- runs --------------------------------------------------------------------------------------------------------
+def oracle_reference(env: str, out: Path, episodes: int = 2, seed: int = 0) -> dict:
+    """The oracle planner's own score on the test tasks against the same default certificate: the floor that
+    cloning its labels can reach (a planner's line need not decrease a learned certificate by eps at every step)."""
+    from certify.agents import load_agent
+    from certify.envs import make_model
+    from certify.evaluation import check_trajectories, resolve_certificates
+
+    model = make_model(env)
+    (bundle,) = resolve_certificates(model)
+    tasks = model.family().test_indices
+    ts = load_agent("oracle:casadi", model).rollout(model, tasks, episodes=episodes, seed=seed)
+    run = check_trajectories(ts, bundle.certificate, out / f"oracle-{env}", certificate_path=bundle.path, plots=False)
+    test = run.report["summary"]["test"]
+    ref = {"env": env, "solved": int(ts.solved.sum()), "trajectories": len(ts), "violation_pct": test["violation_pct"]}
+    print(f"  {env} oracle (casadi) on test tasks: {ref['solved']}/{ref['trajectories']} solved, "
+          f"{ref['violation_pct']:.2f} % violations against the default certificate", flush=True)
+    return ref
+
+
 def run_one(env: str, agent: Path, out: Path, seed: int, holdout: tuple[int, ...] = (), **settings) -> dict:
     """One repair; returns its record (rounds as dicts) plus the wall time."""
     from certify.envs import make_model
@@ -259,6 +278,9 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("CERTIFY_CACHE", str(args.output / "cache"))
     out = args.output
     groups: dict[str, list[dict]] = {}
+    references: list[dict] = []
+    if args.from_json is None:
+        references = [oracle_reference(e, out) for e in ("parking", "reacher", "fetch") if args.env in (e, "all")]
     if args.from_json is not None:
         groups = json.loads(args.from_json.read_text())["records"]
     elif args.env in ("parking", "all"):
@@ -284,6 +306,10 @@ def main(argv: list[str] | None = None) -> int:
              "Mean over seeds with a 95 % bootstrap percentile interval [low, high] (scipy.stats.bootstrap; "
              "benchmark.json also has t intervals); round 0 is the source agent; "
              "'kept' is the round each repair wrote (best on its validation rollouts).", ""]
+    for ref in references:
+        lines += [f"Reference: the {ref['env']} oracle (casadi) itself, on the test tasks against the same "
+                  f"certificate: {ref['solved']}/{ref['trajectories']} solved, {ref['violation_pct']:.2f} % "
+                  "violations (the floor for cloning its labels).", ""]
     for name, records in groups.items():
         lines += summary_lines(name, records)
     if "parking ppo_time" in groups:
@@ -296,8 +322,8 @@ def main(argv: list[str] | None = None) -> int:
     figure = plot(groups, out / "repair_rounds")
     lines += [f"![rounds]({figure[0].name})", ""]
     (out / "summary.md").write_text("\n".join(lines))
-    write_json(out / "benchmark.json", {"records": groups, "statistics": {k: statistics(v) for k, v in groups.items()},
-                                        "goals": GOALS, "provenance": provenance(seeds={"seeds": args.seeds})})
+    write_json(out / "benchmark.json", {"records": groups, "oracle_reference": references,
+                                        "statistics": {k: statistics(v) for k, v in groups.items()}, "goals": GOALS, "provenance": provenance(seeds={"seeds": args.seeds})})
     print("\n".join(lines))
     print(json.dumps({"wrote": [str(out / "summary.md"), str(out / "benchmark.json"), *map(str, figure)]}))
     return 0
