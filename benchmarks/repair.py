@@ -323,7 +323,8 @@ def main(argv: list[str] | None = None) -> int:
     lines += [f"![rounds]({figure[0].name})", ""]
     (out / "summary.md").write_text("\n".join(lines))
     write_json(out / "benchmark.json", {"records": groups, "oracle_reference": references,
-                                        "statistics": {k: statistics(v) for k, v in groups.items()}, "goals": GOALS, "provenance": provenance(seeds={"seeds": args.seeds})})
+                                        "statistics": {k: statistics(v) for k, v in groups.items()}, "goals": GOALS,
+                                        "provenance": provenance(seeds={"seeds": args.seeds})})
     print("\n".join(lines))
     print(json.dumps({"wrote": [str(out / "summary.md"), str(out / "benchmark.json"), *map(str, figure)]}))
     return 0
