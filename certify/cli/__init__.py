@@ -42,7 +42,8 @@ def _root(
 
 
 # modules of this package that define commands (each has ``register(app)``)
-COMMANDS = ["rollout", "plan", "train", "check", "train_agent", "verify", "compare", "demo", "benchmark", "agents"]
+COMMANDS = ["rollout", "plan", "train", "check", "train_agent", "verify", "compare", "demo", "benchmark", "agents",
+            "repair"]
 
 
 def _register() -> None:
