@@ -38,7 +38,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager, contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from certify.envs.base import EnvModel
 from certify.errors import CertifyError
@@ -54,6 +54,9 @@ from certify.reports import (
 from certify.summary import AgentScore
 from certify.tasks import TaskFamily
 from certify.trajectories import TrajectorySet
+
+if TYPE_CHECKING:
+    from certify.cover import CoverConfig
 
 __all__ = [
     "AgentRun", "CertificateBundle", "CheckRun", "DemoRun", "MismatchError", "OracleCertificateConfig",
@@ -164,17 +167,33 @@ def certificate_constraints(cert) -> Callable:
     return make_model(cert.env, **cert.family_params).violates
 
 
+def _default_cover() -> CoverConfig:
+    from certify.cover import CoverConfig
+
+    return CoverConfig()
+
+
+def _default_training() -> dict:
+    from certify.cover import sound_training
+
+    return sound_training()
+
+
 @dataclass(frozen=True)
 class OracleCertificateConfig:
     """How the default (oracle-trained) certificate of an environment is made.
 
     Attributes:
-        planner: oracle planner name (``planners.registry``).
-        episodes: oracle trajectories per training task.
-        seed: seeds the start states, the planner and the certificate's training.
+        planner: oracle planner name (``planners.registry``) of the nominal trajectories when ``cover`` is None.
+        episodes: nominal starts per training task.
+        seed: seeds the start states, the planners, the cover's draws and the certificate's training.
         network: "mlp" or "lstm".
         param: "structured" (default) or "paper".
-        training: extra ``TrainingConfig`` fields.
+        training: ``TrainingConfig`` fields; default the sound margin rule (``certify.cover.sound_training``:
+            f = 1, slack 0.25).
+        cover: the oracle cover to train on (``certify.cover``: plans from the task starts and from states
+            off the nominal paths, plans infeasible for the margin rule dropped); None trains on
+            ``plan_oracle``'s nominal trajectories alone (the certificate before the cover).
     """
 
     planner: str = "casadi"
@@ -182,7 +201,8 @@ class OracleCertificateConfig:
     seed: int = 0
     network: str = "mlp"
     param: str = "structured"
-    training: dict = field(default_factory=dict)
+    training: dict = field(default_factory=_default_training)
+    cover: CoverConfig | None = field(default_factory=_default_cover)
 
     def key(self, model: EnvModel) -> str:
         from certify import __version__
@@ -225,7 +245,11 @@ def plan_oracle(model: EnvModel, planner: str = "casadi", episodes: int = 4, see
 
 def oracle_certificate(model: EnvModel, config: OracleCertificateConfig | None = None, use_cache: bool = True,
                        cache_dir: Path | None = None, notify: Notify | None = None) -> CertificateBundle:
-    """The environment's default certificate: trained on oracle trajectories of the training tasks (cached)."""
+    """The environment's default certificate: trained on the oracle cover of the training tasks (cached).
+
+    With ``config.cover`` None, on ``plan_oracle``'s nominal trajectories alone. The cache key
+    (``OracleCertificateConfig.key``) covers the cover's config and the training rule.
+    """
     from certify.certificates import load_certificate, train_certificate
 
     config = config or OracleCertificateConfig()
@@ -236,8 +260,17 @@ def oracle_certificate(model: EnvModel, config: OracleCertificateConfig | None =
         return CertificateBundle(load_certificate(cert_path), cert_path, TrajectorySet.load(oracle_path), True,
                                  "oracle-trained")
     family = model.family()
-    _say(notify, f"planning oracle trajectories on training tasks {family.train_indices} ({config.planner})")
-    oracle = plan_oracle(model, config.planner, config.episodes, config.seed)
+    if config.cover is None:
+        _say(notify, f"planning oracle trajectories on training tasks {family.train_indices} ({config.planner})")
+        oracle = plan_oracle(model, config.planner, config.episodes, config.seed)
+    else:
+        from certify.certificates.training import TrainingConfig
+        from certify.cover import oracle_cover
+
+        rule = TrainingConfig.from_kwargs(**config.training)  # the cover's filter uses the training's own rule
+        _say(notify, f"planning the oracle cover of training tasks {family.train_indices}")
+        oracle = oracle_cover(model, config.cover, episodes=config.episodes, seed=config.seed,
+                              fraction=rule.fraction, slack=rule.slack)
     _say(notify, f"training the default certificate ({config.network}, {config.param}) on {len(oracle)} "
                  "oracle trajectories")
     cert, _ = train_certificate(oracle, family, model=config.network, param=config.param, seed=config.seed,

@@ -1,0 +1,224 @@
+"""False alarms of the default certificate, before and after the oracle cover (issue 11 item 3).
+
+Per environment (``--env parking|reacher|fetch|all``), the same rollouts are checked
+against two default certificates (``certify.evaluation.oracle_certificate``), each
+trained with ``--seeds`` seeds:
+
+- before: ``OracleCertificateConfig(cover=None, training={})``: trained on the CasADi
+  oracle's nominal trajectories alone, with the lenient margin rule of today's
+  ``TrainingConfig`` defaults (f = 0.25, slack 3);
+- after: the default, ``OracleCertificateConfig()``: the oracle cover
+  (``certify.cover``) and the sound rule (f = 1, slack 0.25; ``sound_training``).
+
+Rollouts (``certify.agents.load_agent(spec, model).rollout``, seed 0, ``--episodes``
+per task): the CasADi oracle on the test tasks (its own test trajectories), the
+env's scripted baselines and the shipped demo agents of the env
+(``examples/agents``) on every task, and ``scripted:random``. Checked with
+``verifiers.empirical.check`` and the absorbing-failure check on (``unsafe=
+model.violates``: an episode ended by a collision counts one violation more).
+
+Printed per env and agent (mean and min..max over seeds): solved trajectories; the
+false-alarm rate = solved trajectories with at least one violation of conditions 2/3
+(not certified) / solved; the transition violation %; the share of failed
+trajectories with zero violations; and per certificate its training violations
+(must be 0) and its training-set size. Ratios are after / before, both measured in
+this process. Goals (issue 11): false alarms <= 5 % of solved trajectories, oracle
+test violations <= 1 %, 0 training violations in every seed, per env.
+
+    python -m benchmarks.false_alarms [--env all] [--seeds 3] [--episodes 2] [--quick]
+
+``--quick``: one seed, one episode per task, Car-Parking only unless ``--env`` says otherwise.
+Certificates are cached as ``certify check`` caches them ($CERTIFY_CACHE); ``--no-cache``
+trains afresh.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from certify.envs import make_model
+from certify.evaluation import OracleCertificateConfig, oracle_certificate, shipped_agents
+from certify.policies import RANDOM, scripted_names
+from certify.trajectories import TrajectorySet
+from verifiers.empirical import check
+
+ENVS = ("parking", "reacher", "fetch")
+
+
+@dataclass
+class Rollouts:
+    """One agent's trajectories of an env: its label, spec and set."""
+
+    label: str
+    spec: str
+    ts: TrajectorySet
+
+
+@dataclass
+class Measure:
+    """One agent against one certificate."""
+
+    solved: int
+    failed: int
+    false_alarms: int
+    failed_silent: int
+    violations: int
+    checks: int
+
+    @property
+    def false_alarm_pct(self) -> float:
+        return 100.0 * self.false_alarms / self.solved if self.solved else float("nan")
+
+    @property
+    def violation_pct(self) -> float:
+        return 100.0 * self.violations / self.checks if self.checks else float("nan")
+
+    @property
+    def failed_silent_pct(self) -> float:
+        return 100.0 * self.failed_silent / self.failed if self.failed else float("nan")
+
+
+@dataclass
+class CertRun:
+    """A certificate (one config, one seed) and what it measured on every agent."""
+
+    seed: int
+    training_violations: int
+    training_trajectories: int
+    seconds: float
+    cached: bool
+    measures: dict[str, Measure] = field(default_factory=dict)
+
+
+def configs(seed: int) -> dict[str, OracleCertificateConfig]:
+    """The two certificates compared: before (no cover, lenient rule) and after (the default)."""
+    return {"before": OracleCertificateConfig(seed=seed, cover=None, training={}),
+            "after": OracleCertificateConfig(seed=seed)}
+
+
+def rollouts(model, episodes: int, notify=print) -> list[Rollouts]:
+    """The oracle on the test tasks; scripted baselines, random and shipped agents on every task."""
+    from certify.agents import load_agent
+
+    family = model.family()
+    every = list(range(family.n_tasks))
+    specs = [("oracle (test tasks)", "oracle:casadi", family.test_indices)]
+    specs += [(f"scripted:{n}", f"scripted:{n}", every) for n in scripted_names(model.name) if n != RANDOM]
+    specs += [(p.stem, str(p), every) for p in shipped_agents(model.name)]
+    specs += [(f"scripted:{RANDOM}", f"scripted:{RANDOM}", every)]
+    out = []
+    for label, spec, tasks in specs:
+        t0 = time.perf_counter()
+        ts = load_agent(spec, model).rollout(model, tasks, episodes=episodes, seed=0)
+        notify(f"  rollout {label}: {len(ts)} trajectories, {int(ts.solved.sum())} solved "
+               f"({time.perf_counter() - t0:.1f} s)")
+        out.append(Rollouts(label, spec, ts))
+    return out
+
+
+def measure(cert, ts: TrajectorySet, unsafe) -> Measure:
+    """Per-trajectory verdicts of one set: certified = no violation of conditions 2/3 (absorbing check on)."""
+    r = check(cert, ts, cert.family, unsafe=unsafe)
+    bad = r.trajectory_violations > 0
+    solved = np.asarray(ts.solved, bool)
+    return Measure(solved=int(solved.sum()), failed=int((~solved).sum()), false_alarms=int((bad & solved).sum()),
+                   failed_silent=int((~bad & ~solved).sum()), violations=r.n_violations, checks=r.n_checks)
+
+
+def run_env(env: str, seeds: int, episodes: int, use_cache: bool, notify=print) -> tuple[list[Rollouts], dict]:
+    model = make_model(env)
+    notify(f"[{env}] rollouts")
+    sets = rollouts(model, episodes, notify)
+    runs: dict[str, list[CertRun]] = {"before": [], "after": []}
+    for seed in range(seeds):
+        for name, cfg in configs(seed).items():
+            t0 = time.perf_counter()
+            bundle = oracle_certificate(model, cfg, use_cache=use_cache)
+            seconds = time.perf_counter() - t0
+            log = (bundle.certificate.training or {}).get("log", {})
+            run = CertRun(seed, int(log.get("violations", -1)), len(bundle.trajectories or []), seconds,
+                          bundle.cached)
+            for s in sets:
+                run.measures[s.label] = measure(bundle.certificate, s.ts, model.violates)
+            runs[name].append(run)
+            cover = (bundle.trajectories.meta or {}).get("cover") if bundle.trajectories is not None else None
+            dropped = "" if cover is None else (
+                f", cover {len(bundle.trajectories)} kept, "
+                f"{sum(c['infeasible'] for c in cover['counts'].values())} dropped as infeasible, "
+                f"{sum(c['unsolved'] for c in cover['counts'].values())} unsolved, built in {cover['seconds']:.0f} s")
+            notify(f"[{env}] {name} seed {seed}: {run.training_trajectories} training trajectories, "
+                   f"{run.training_violations} training violations, {seconds:.1f} s"
+                   f"{' (cached)' if bundle.cached else ''}{dropped}")
+    return sets, runs
+
+
+def _stat(values: list[float]) -> str:
+    v = np.asarray([x for x in values if np.isfinite(x)], float)
+    if v.size == 0:
+        return "-"
+    if v.size == 1 or np.ptp(v) == 0:
+        return f"{v.mean():.1f}"
+    return f"{v.mean():.1f} ({v.min():.1f}-{v.max():.1f})"
+
+
+def _ratio(after: list[float], before: list[float]) -> str:
+    a, b = np.nanmean(after) if after else np.nan, np.nanmean(before) if before else np.nan
+    if not np.isfinite(a) or not np.isfinite(b):
+        return "-"
+    if b == 0:
+        return "=" if a == 0 else "new"
+    return f"{a / b:.2f}"
+
+
+def print_env(env: str, sets: list[Rollouts], runs: dict) -> None:
+    before, after = runs["before"], runs["after"]
+    print(f"\n## {env}: false alarms (solved trajectories not certified), before -> after the oracle cover")
+    print("before: nominal CasADi oracle, f = 0.25, slack 3; after: oracle cover, sound rule f = 1, slack 0.25")
+    head = (f"{'agent':<22} {'solved':>9} {'false alarms % before':>22} {'after':>16} {'ratio':>6} "
+            f"{'viol. % before':>15} {'after':>15} {'failed w/o viol. % before':>26} {'after':>12}")
+    print(head)
+    for s in sets:
+        mb, ma = [r.measures[s.label] for r in before], [r.measures[s.label] for r in after]
+        fb, fa = [m.false_alarm_pct for m in mb], [m.false_alarm_pct for m in ma]
+        print(f"{s.label:<22} {f'{mb[0].solved}/{mb[0].solved + mb[0].failed}':>9} {_stat(fb):>22} {_stat(fa):>16} "
+              f"{_ratio(fa, fb):>6} {_stat([m.violation_pct for m in mb]):>15} "
+              f"{_stat([m.violation_pct for m in ma]):>15} {_stat([m.failed_silent_pct for m in mb]):>26} "
+              f"{_stat([m.failed_silent_pct for m in ma]):>12}")
+    for name, rs in (("before", before), ("after", after)):
+        print(f"{name}: training violations per seed {[r.training_violations for r in rs]}, training trajectories "
+              f"{[r.training_trajectories for r in rs]}, certificate seconds {[round(r.seconds, 1) for r in rs]}")
+    # the issue's goals, on the after certificate
+    solved_sets = [s for s in sets if s.label != f"scripted:{RANDOM}"]
+    worst = max((np.nanmax([r.measures[s.label].false_alarm_pct for r in after]) for s in solved_sets
+                 if after[0].measures[s.label].solved), default=float("nan"))
+    oracle = [r.measures["oracle (test tasks)"].violation_pct for r in after]
+    print(f"goals (after): worst false-alarm rate {worst:.1f} % (<= 5), oracle test violations "
+          f"{np.nanmax(oracle):.2f} % (<= 1), training violations {max(r.training_violations for r in after)} (0)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default=None, help="parking, reacher, fetch or all (default all; --quick: parking)")
+    ap.add_argument("--seeds", type=int, default=3, help="certificate seeds")
+    ap.add_argument("--episodes", type=int, default=2, help="rollout episodes per task")
+    ap.add_argument("--quick", action="store_true", help="one seed, one episode per task")
+    ap.add_argument("--no-cache", action="store_true", help="train the certificates afresh")
+    args = ap.parse_args()
+    env = args.env or ("parking" if args.quick else "all")
+    envs = ENVS if env == "all" else tuple(e.strip() for e in env.split(","))
+    seeds, episodes = (1, 1) if args.quick else (args.seeds, args.episodes)
+    results = {}
+    t0 = time.perf_counter()
+    for e in envs:
+        results[e] = run_env(e, seeds, episodes, use_cache=not args.no_cache)
+    for e in envs:
+        print_env(e, *results[e])
+    print(f"\n{time.perf_counter() - t0:.0f} s in all")
+
+
+if __name__ == "__main__":
+    main()
