@@ -42,30 +42,43 @@ seeded ``certify.tasks.start_states`` every rollout uses):
    training tasks).
 
 3. consistency (time-to-go): a learned V fits many trajectories only if they agree
-   on how far each state is from the goal. Plans of one planner from nearby states
-   that take very different numbers of steps (a slack-horizon optimizer stretches a
-   plan to the step count it was given) are contradictory data. So each plan is
-   shortened: it is re-planned under the task with a smaller horizon (the same goal,
-   ``shorten_ratio`` times the best length so far, ``shorten`` rounds, stopping at the
-   first failure), and the shortest verified plan is kept. Plans then approximate
-   minimum time, whose suffixes are again minimum-time plans (Bellman): V ~ a
-   multiple of the time-to-go is a consistent target over the region covered, and
-   shorter plans leave more of the horizon to agents slower than the oracle.
-   Shortening asks the planner for a plan within the shorter horizon; a planner that
-   finds none leaves the plan as it was.
+   on how far each state is from the goal. A state s reached k steps after a task
+   start and planned to the goal in l more steps bounds V twice: from its future,
+   V(s) > (1 + slack) f l / N_i (it must fall that much by the goal), and from its
+   past, V(s) < 1 - (1 + slack) f k / N_i (an agent that got there from the start
+   has already used k steps of decrease). Plans from states near the nominal path
+   are consistent when these windows overlap, i.e. when the time-to-go they imply
+   fits the time left. The planners' own step counts are what the cover uses as
+   time-to-go: CasADi's step count is the time its warm-start controller (the
+   env's closed-loop scripted controller) needs from s, rounded up to its step
+   quantum, so every cover plan shares one closed-loop time-to-go, and the nominal
+   oracle (what agents are compared with) is the same planner's.
+   Minimum-time plans (``shorten`` > 0: re-plan under a shorter horizon, keep the
+   shortest verified plan) were measured and are off by default: the sound rule
+   pins V's slope to the training data's pace (a drop of about (1 + slack) / N_i per
+   training step), so a trajectory slower than 1 / (1 + slack) = 0.8 of the
+   minimum-time pace is flagged at every step, and the CasADi oracle's own test
+   trajectories (0.6-0.7 N_i against 0.5 N_i minimum-time on Car-Parking) were
+   flagged in 100 % of the episodes.
 
 4. the feasibility filter, derived from the margin rule (not tuned): a structured
    certificate C = x_{i+1} + (x_i - x_{i+1}) V trained with the hinge margin
    (1 + slack) epsV_i per step, epsV_i = f / N_i, and V in (delta, 1 - delta)
    (``certify.certificates.models.DELTA``) can fit a trajectory of l checked
    (outside-goal) transitions only if (1 + slack) f l / N_i < 1 - 2 delta: V would
-   have to fall by more than its range. Such a plan is infeasible training data for
-   the rule and is dropped with that reason (``feasible``; the count per source is in
-   ``meta["cover"]["dropped"]``). The prototype's naive cover (plans from stopped,
-   misaligned states near the parking spot that reverse for 90-98 % of the horizon)
-   raised Car-Parking's oracle false alarms to 17-32 %; its tuned "drop plans over
-   70 % of the horizon" is this rule's bound 1 / ((1 + slack) f) = 0.8 at f = 1,
-   slack 0.25, derived.
+   have to fall by more than its range. A cover plan from a state reached k steps
+   after a task start is the tail of an agent's trajectory of k + l steps, so its
+   windows above overlap only if (1 + slack) f (k + l) / N_i < 1 - 2 delta
+   (``feasible``): a plan that breaks this is infeasible training data for the rule
+   and is dropped with that reason (the count per source is in
+   ``meta["cover"]["counts"]``, the plans in ``meta["cover"]["dropped"]``). The
+   prototype's naive cover (plans from stopped, misaligned states near the parking
+   spot that reverse for 90-98 % of the horizon) raised Car-Parking's oracle false
+   alarms to 17-32 %; its tuned "drop plans over 70 % of the horizon" is this rule's
+   bound 1 / ((1 + slack) f) = 0.8 at f = 1, slack 0.25 with k = 0, derived. Counting
+   k matters as much: on Car-Parking, filtering on l alone kept plans from perturbed
+   and random states whose k + l exceeded the bound, and their conflicts with the
+   nominal data gave 12 training violations and 30 % oracle test violations.
 
 Episode numbers: the nominal starts keep their episodes 0..E-1 (as ``plan_oracle``
 numbers them); cover trajectories of task i get episodes in a block of their own
@@ -143,7 +156,7 @@ class CoverConfig:
     random_steps: int = 5
     relative: int = 1
     relative_margin: float = 0.05
-    shorten: int = 1
+    shorten: int = 0
     shorten_ratio: float = 0.85
     planner_settings: dict = field(default_factory=lambda: {"ompl": {"time_limit": 2.0}})
 
@@ -185,12 +198,17 @@ def max_feasible_length(horizon: int, fraction: float, slack: float) -> int:
 # --- cover starts ----------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class CoverStart:
-    """A start state to plan from: its task, where it came from, and its episode number."""
+    """A start state to plan from: its task, where it came from, its episode number, and its elapsed steps.
+
+    ``elapsed``: how many steps from a start of the task the state was reached in (0 for a start):
+    an agent visiting it has used that much of the horizon already (the feasibility filter counts it).
+    """
 
     task_index: int
     source: str
     state: np.ndarray
     episode: int = -1
+    elapsed: int = 0
 
 
 def _usable(model: EnvModel, task: ReachTask, s: np.ndarray) -> bool:
@@ -342,15 +360,15 @@ def plan_start(planners: _Planners, cs: CoverStart, task: ReachTask, seed: int, 
         if config.shorten:
             traj = _shortest(planners, name, traj, cs.state, task, seed, config)
         checked = checked_transitions(traj)
-        if feasible(checked, task.horizon, fraction, slack):
+        if feasible(cs.elapsed + checked, task.horizon, fraction, slack):
             return PlannedStart(cs, traj, traj, name, traj.n_transitions, checked, "", time.perf_counter() - t0)
         if best is None or traj.n_transitions < best[1].n_transitions:
             best = (name, traj, checked)
     if best is None:
         return PlannedStart(cs, None, None, planners.names[-1], 0, 0, "; ".join(reasons), time.perf_counter() - t0)
     name, traj, checked = best
-    reason = (f"infeasible for the margin rule: (1 + slack) f l / N_i = (1 + {slack:g}) {fraction:.6g} {checked} / "
-              f"{task.horizon} >= 1 - 2 delta")
+    reason = (f"infeasible for the margin rule: (1 + slack) f (k + l) / N_i = (1 + {slack:g}) {fraction:.6g} "
+              f"({cs.elapsed} + {checked}) / {task.horizon} >= 1 - 2 delta")
     return PlannedStart(cs, None, traj, name, traj.n_transitions, checked, reason, time.perf_counter() - t0)
 
 
@@ -368,21 +386,23 @@ def cover_starts(model: EnvModel, config: CoverConfig, nominal: Sequence[tuple[i
         rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 7, i, e])  # 7: the cover's stream, apart from starts'
         n_act = len(traj.actions)
         for _ in range(config.perturbed):
-            s = _noisy_replay(model, start, traj.actions, config.action_noise, int(rng.integers(1, max(2, n_act))), rng)
+            stop = int(rng.integers(1, max(2, n_act)))
+            s = _noisy_replay(model, start, traj.actions, config.action_noise, stop, rng)
             if s is not None and _usable(model, task, s):
-                out.append(CoverStart(i, "perturbed", s))
+                out.append(CoverStart(i, "perturbed", s, elapsed=stop))
         for name, ts in scripted.items():
             k = int(np.flatnonzero(ts.task_index == i)[e])  # rollouts are task by task, episodes in order
             states = ts[k].states
             for _ in range(config.scripted):
-                s = states[int(rng.integers(1, max(2, len(states) - 1)))]
-                if _usable(model, task, s):
-                    out.append(CoverStart(i, f"scripted:{name}", np.asarray(s, float)))
+                t = int(rng.integers(1, max(2, len(states) - 1)))
+                if _usable(model, task, states[t]):
+                    out.append(CoverStart(i, f"scripted:{name}", np.asarray(states[t], float), elapsed=t))
         for _ in range(config.random):
-            base = traj.states[int(rng.integers(0, max(1, len(traj.states) - 1)))]
-            s = _random_walk(model, base, int(rng.integers(1, config.random_steps + 1)), rng)
+            t = int(rng.integers(0, max(1, len(traj.states) - 1)))
+            steps = int(rng.integers(1, config.random_steps + 1))
+            s = _random_walk(model, traj.states[t], steps, rng)
             if s is not None and _usable(model, task, s):
-                out.append(CoverStart(i, "random", s))
+                out.append(CoverStart(i, "random", s, elapsed=t + steps))
     # relative starts: per training task, ``config.relative`` per distinct target, from distinct nominal starts
     for i in tasks:
         task = family.task(i)
@@ -480,8 +500,9 @@ def _assemble(model: EnvModel, config: CoverConfig, results: list[PlannedStart],
             "source": [r.start.source for r in kept],
             "planner": [r.planner for r in kept],
             "counts": stats,
+            "elapsed": [r.start.elapsed for r in kept],
             "dropped": [{"task_index": r.start.task_index, "episode": r.start.episode, "source": r.start.source,
-                         "steps": r.steps, "checked": r.checked, "reason": r.reason}
+                         "elapsed": r.start.elapsed, "steps": r.steps, "checked": r.checked, "reason": r.reason}
                         for r in results if r.trajectory is None],
             "seconds": seconds,
         },
