@@ -147,9 +147,10 @@ def run_env(env: str, seeds: int, episodes: int, use_cache: bool, notify=print) 
             runs[name].append(run)
             cover = (bundle.trajectories.meta or {}).get("cover") if bundle.trajectories is not None else None
             dropped = "" if cover is None else (
-                f", cover {len(bundle.trajectories)} kept, "
+                f", cover {len(bundle.trajectories)} trained on, "
                 f"{sum(c['infeasible'] for c in cover['counts'].values())} dropped as infeasible, "
-                f"{sum(c['unsolved'] for c in cover['counts'].values())} unsolved, built in {cover['seconds']:.0f} s")
+                f"{sum(c['unsolved'] for c in cover['counts'].values())} unsolved, "
+                f"{len(cover.get('refit_dropped', []))} dropped by the refit, built in {cover['seconds']:.0f} s")
             notify(f"[{env}] {name} seed {seed}: {run.training_trajectories} training trajectories, "
                    f"{run.training_violations} training violations, {seconds:.1f} s"
                    f"{' (cached)' if bundle.cached else ''}{dropped}")

@@ -93,6 +93,7 @@ import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -146,24 +147,27 @@ class CoverConfig:
         shorten: rounds of re-planning under a shorter horizon (0: keep the first plan).
         shorten_ratio: each round asks for a plan of at most this times the best length so far.
         planner_settings: extra settings per planner name (``planners.registry.get_planner``).
+        refit: rounds of ``train_on_cover``'s refit (cover plans the trained certificate violates are
+            dropped and it is retrained; nominal plans are never dropped).
     """
 
     planners: tuple[str, ...] = ("ompl-joint", "casadi", "ompl")
-    perturbed: int = 1
+    perturbed: int = 2
     action_noise: float = 0.3
     scripted: int = 1
-    random: int = 1
+    random: int = 2
     random_steps: int = 5
     relative: int = 1
     relative_margin: float = 0.05
     shorten: int = 0
     shorten_ratio: float = 0.85
+    refit: int = 2
     planner_settings: dict = field(default_factory=lambda: {"ompl": {"time_limit": 2.0}})
 
     def __post_init__(self) -> None:
         if not self.planners:
             raise ValueError("a cover needs at least one planner")
-        if min(self.perturbed, self.scripted, self.random, self.relative, self.shorten) < 0:
+        if min(self.perturbed, self.scripted, self.random, self.relative, self.shorten, self.refit) < 0:
             raise ValueError("cover counts must be non-negative")
         if not 0.0 < self.shorten_ratio < 1.0:
             raise ValueError(f"shorten_ratio must lie in (0, 1), got {self.shorten_ratio}")
@@ -347,25 +351,40 @@ def plan_start(planners: _Planners, cs: CoverStart, task: ReachTask, seed: int, 
                fraction: float, slack: float) -> PlannedStart:
     """Plan one cover start: planners in order, each plan shortened; the first feasible one is kept.
 
+    An off-path start is planned under the task with its horizon cut to the room the margin
+    rule leaves it (``max_feasible_length`` - elapsed + 1 steps): the planners search only for
+    plans the filter can keep (faster, and a plan that needs more is one the rule drops anyway);
+    a nominal start under the task itself (its plan is the base of the off-path starts).
     Where no planner gives a feasible plan, the shortest verified plan is returned as ``planned``
     (not kept) with the margin rule's reason; where none solves it, the planners' reasons.
     """
     t0 = time.perf_counter()
     reasons, best = [], None
+    plan_task = task
+    if cs.source != "nominal":
+        # plan within the room the rule leaves: at most L - k checked transitions (plus the one entering G_i)
+        room = max_feasible_length(task.horizon, fraction, slack) - cs.elapsed + 1
+        if room < 1:
+            return PlannedStart(cs, None, None, planners.names[0], 0, 0,
+                                f"infeasible for the margin rule: no room left after {cs.elapsed} steps of "
+                                f"{task.horizon}", time.perf_counter() - t0)
+        plan_task = dataclasses.replace(task, horizon=min(task.horizon, room))
     for name in planners.names:
-        traj, why = planners.plan_with(name, cs.state, task, seed)
+        traj, why = planners.plan_with(name, cs.state, plan_task, seed)
         if traj is None:
             reasons.append(f"{name}: {why}")
             continue
         if config.shorten:
-            traj = _shortest(planners, name, traj, cs.state, task, seed, config)
+            traj = _shortest(planners, name, traj, cs.state, plan_task, seed, config)
         checked = checked_transitions(traj)
         if feasible(cs.elapsed + checked, task.horizon, fraction, slack):
             return PlannedStart(cs, traj, traj, name, traj.n_transitions, checked, "", time.perf_counter() - t0)
         if best is None or traj.n_transitions < best[1].n_transitions:
             best = (name, traj, checked)
     if best is None:
-        return PlannedStart(cs, None, None, planners.names[-1], 0, 0, "; ".join(reasons), time.perf_counter() - t0)
+        within = "" if plan_task is task else f"no plan within the rule's room of {plan_task.horizon} steps: "
+        return PlannedStart(cs, None, None, planners.names[-1], 0, 0, within + "; ".join(reasons),
+                            time.perf_counter() - t0)
     name, traj, checked = best
     reason = (f"infeasible for the margin rule: (1 + slack) f (k + l) / N_i = (1 + {slack:g}) {fraction:.6g} "
               f"({cs.elapsed} + {checked}) / {task.horizon} >= 1 - 2 delta")
@@ -508,3 +527,62 @@ def _assemble(model: EnvModel, config: CoverConfig, results: list[PlannedStart],
         },
     }
     return TrajectorySet.from_trajectories([r.trajectory for r in kept], meta, model.state_dim, model.action_dim)
+
+
+# --- training on the cover -------------------------------------------------------------------------------------
+@dataclass
+class CoverFit:
+    """What ``train_on_cover`` made: the certificate, its log, the trajectories it was trained on, what it dropped."""
+
+    certificate: Any
+    log: Any
+    trajectories: TrajectorySet
+    dropped: list[dict]
+
+
+def train_on_cover(cover: TrajectorySet, family: TaskFamily, network: str = "mlp", param: str = "structured",
+                   seed: int = 0, refit: int = 2, **training) -> CoverFit:
+    """Train a certificate on a cover; refit without the cover plans it violates (``refit`` rounds).
+
+    The feasibility filter sees one plan at a time; two feasible plans can still conflict (nearby
+    states whose time-to-go differ by more than V's slope allows: on Car-Parking a random walk from
+    the last nominal states that leaves the car just outside the spot, misaligned, 12 steps from it,
+    where the nominal data has V at its floor). A learned V cannot hold on both, and which one it
+    drops is the learner's call: the plans the trained certificate violates (checked as
+    ``verifiers.empirical.check`` checks) are dropped, those of nominal starts never, and it is
+    retrained with the same seed. The dropped plans are returned and recorded in the set's
+    ``meta["cover"]["refit_dropped"]``; training violations left on nominal plans stay in the log.
+    """
+    from certify.certificates import train_certificate
+    from verifiers.empirical import check
+
+    ts, dropped = cover, []
+    cert, log = train_certificate(ts, family, model=network, param=param, seed=seed, **training)
+    for round_ in range(refit):
+        if log.violations == 0:
+            break
+        meta = ts.meta.get("cover") or {}
+        source = np.asarray(meta.get("source", ["nominal"] * len(ts)))
+        bad = (check(cert, ts, family).trajectory_violations > 0) & (source != "nominal")
+        if not bad.any():
+            break
+        episodes = np.asarray(ts.meta.get("episode_of", np.arange(len(ts))))
+        dropped += [{"task_index": int(ts.task_index[k]), "episode": int(episodes[k]), "source": str(source[k]),
+                     "round": round_ + 1} for k in np.flatnonzero(bad)]
+        ts = _select_cover(ts, ~bad)
+        cert, log = train_certificate(ts, family, model=network, param=param, seed=seed, **training)
+    if dropped:
+        ts.meta["cover"]["refit_dropped"] = dropped
+    return CoverFit(cert, log, ts, dropped)
+
+
+def _select_cover(ts: TrajectorySet, keep: np.ndarray) -> TrajectorySet:
+    """``ts.select(keep)`` with the cover's per-trajectory metadata following the subset."""
+    out = ts.select(keep)
+    cover = dict(out.meta.get("cover") or {})
+    idx = np.flatnonzero(keep)
+    for key in ("source", "planner", "elapsed"):
+        if key in cover:
+            cover[key] = [cover[key][int(k)] for k in idx]
+    out.meta["cover"] = cover
+    return out

@@ -263,18 +263,23 @@ def oracle_certificate(model: EnvModel, config: OracleCertificateConfig | None =
     if config.cover is None:
         _say(notify, f"planning oracle trajectories on training tasks {family.train_indices} ({config.planner})")
         oracle = plan_oracle(model, config.planner, config.episodes, config.seed)
+        _say(notify, f"training the default certificate ({config.network}, {config.param}) on {len(oracle)} "
+                     "oracle trajectories")
+        cert, _ = train_certificate(oracle, family, model=config.network, param=config.param, seed=config.seed,
+                                    **config.training)
     else:
         from certify.certificates.training import TrainingConfig
-        from certify.cover import oracle_cover
+        from certify.cover import oracle_cover, train_on_cover
 
         rule = TrainingConfig.from_kwargs(**config.training)  # the cover's filter uses the training's own rule
         _say(notify, f"planning the oracle cover of training tasks {family.train_indices}")
-        oracle = oracle_cover(model, config.cover, episodes=config.episodes, seed=config.seed,
-                              fraction=rule.fraction, slack=rule.slack)
-    _say(notify, f"training the default certificate ({config.network}, {config.param}) on {len(oracle)} "
-                 "oracle trajectories")
-    cert, _ = train_certificate(oracle, family, model=config.network, param=config.param, seed=config.seed,
-                                **config.training)
+        cover = oracle_cover(model, config.cover, episodes=config.episodes, seed=config.seed,
+                             fraction=rule.fraction, slack=rule.slack)
+        _say(notify, f"training the default certificate ({config.network}, {config.param}) on {len(cover)} "
+                     "oracle cover trajectories")
+        fit = train_on_cover(cover, family, config.network, config.param, config.seed, config.cover.refit,
+                             **config.training)
+        cert, oracle = fit.certificate, fit.trajectories
     folder.mkdir(parents=True, exist_ok=True)
     oracle.save(oracle_path)
     cert.save(cert_path)
