@@ -25,7 +25,7 @@ trajectories with zero violations; and per certificate its training violations
 this process. Goals (issue 11): false alarms <= 5 % of solved trajectories, oracle
 test violations <= 1 %, 0 training violations in every seed, per env.
 
-    python -m benchmarks.false_alarms [--env all] [--seeds 3] [--episodes 2] [--quick]
+    python -m benchmarks.false_alarms [--env all] [--seeds 3] [--episodes 2] [--quick] [--cover JSON]
 
 ``--quick``: one seed, one episode per task, Car-Parking only unless ``--env`` says otherwise.
 Certificates are cached as ``certify check`` caches them ($CERTIFY_CACHE); ``--no-cache``
@@ -35,6 +35,8 @@ trains afresh.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import time
 from dataclasses import dataclass, field
 
@@ -94,10 +96,13 @@ class CertRun:
     measures: dict[str, Measure] = field(default_factory=dict)
 
 
-def configs(seed: int) -> dict[str, OracleCertificateConfig]:
-    """The two certificates compared: before (no cover, lenient rule) and after (the default)."""
-    return {"before": OracleCertificateConfig(seed=seed, cover=None, training={}),
-            "after": OracleCertificateConfig(seed=seed)}
+def configs(seed: int, cover: dict | None = None) -> dict[str, OracleCertificateConfig]:
+    """The two certificates compared: before (no cover, lenient rule) and after (the default; ``cover``
+    overrides fields of its ``CoverConfig``)."""
+    after = OracleCertificateConfig(seed=seed)
+    if cover:
+        after = dataclasses.replace(after, cover=dataclasses.replace(after.cover, **cover))
+    return {"before": OracleCertificateConfig(seed=seed, cover=None, training={}), "after": after}
 
 
 def rollouts(model, episodes: int, notify=print) -> list[Rollouts]:
@@ -129,13 +134,14 @@ def measure(cert, ts: TrajectorySet, unsafe) -> Measure:
                    failed_silent=int((~bad & ~solved).sum()), violations=r.n_violations, checks=r.n_checks)
 
 
-def run_env(env: str, seeds: int, episodes: int, use_cache: bool, notify=print) -> tuple[list[Rollouts], dict]:
+def run_env(env: str, seeds: int, episodes: int, use_cache: bool, cover: dict | None = None,
+            notify=print) -> tuple[list[Rollouts], dict]:
     model = make_model(env)
     notify(f"[{env}] rollouts")
     sets = rollouts(model, episodes, notify)
     runs: dict[str, list[CertRun]] = {"before": [], "after": []}
     for seed in range(seeds):
-        for name, cfg in configs(seed).items():
+        for name, cfg in configs(seed, cover).items():
             t0 = time.perf_counter()
             bundle = oracle_certificate(model, cfg, use_cache=use_cache)
             seconds = time.perf_counter() - t0
@@ -208,6 +214,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=2, help="rollout episodes per task")
     ap.add_argument("--quick", action="store_true", help="one seed, one episode per task")
     ap.add_argument("--no-cache", action="store_true", help="train the certificates afresh")
+    ap.add_argument("--cover", default=None, help='CoverConfig fields of "after" as JSON, e.g. \'{"perturbed": 1}\'')
     args = ap.parse_args()
     env = args.env or ("parking" if args.quick else "all")
     envs = ENVS if env == "all" else tuple(e.strip() for e in env.split(","))
@@ -215,7 +222,8 @@ def main() -> None:
     results = {}
     t0 = time.perf_counter()
     for e in envs:
-        results[e] = run_env(e, seeds, episodes, use_cache=not args.no_cache)
+        results[e] = run_env(e, seeds, episodes, use_cache=not args.no_cache,
+                             cover=json.loads(args.cover) if args.cover else None)
     for e in envs:
         print_env(e, *results[e])
     print(f"\n{time.perf_counter() - t0:.0f} s in all")

@@ -32,9 +32,10 @@ seeded ``certify.tasks.start_states`` every rollout uses):
      start distributions are part of the family's definition, known before testing;
      no test-task trajectory is used.
 
-2. planning: every start is planned to G_i with the planners of ``CoverConfig.planners``
-   in order until one gives a feasible plan (step 4): the joint-space OMPL planner first
-   on Reacher (where it applies), CasADi first elsewhere, kinodynamic OMPL last,
+2. planning: every start is planned to G_i with the first planner of
+   ``CoverConfig.planners`` that applies (the joint-space OMPL planner on Reacher,
+   CasADi elsewhere), the others tried in order where it gives no feasible plan of a
+   nominal start (CasADi, then kinodynamic OMPL),
    seeded per (task, episode) by ``planners.registry.episode_seed``, and
    replay-verified by the planner (``planners.base.Planner.plan``; for Fetch the
    MuJoCo execution counts). Each cover trajectory solves its task, so training on
@@ -102,8 +103,6 @@ from certify.errors import CertifyError
 from certify.tasks import ReachTask, TaskFamily, start_states
 from certify.trajectories import Trajectory, TrajectorySet
 
-SOURCES = ("nominal", "perturbed", "scripted", "random", "relative")
-
 
 def sound_fraction() -> float:
     """The margin fraction f of the sound rule: 1.0, or 1 - DELTA where ``MarginRule`` still requires f < 1.
@@ -133,9 +132,11 @@ class CoverConfig:
     """How the oracle cover is built (see the module docstring); counts are per nominal start.
 
     Attributes:
-        planners: planner names, tried in order on every start until one gives a feasible plan ("ompl-joint"
-            applies to Reacher only: its joint-space search is where that problem lives, fast and close to
-            minimum time along a simplified path; CasADi's plans there use 77-92 % of the horizon).
+        planners: planner names, the first that applies plans every start, the others are tried in order on
+            the nominal starts it does not solve feasibly ("ompl-joint" applies to Reacher only: its
+            joint-space search is where that problem lives, fast and close to minimum time along a simplified
+            path; CasADi's plans there use 77-92 % of the horizon, OMPL's kinodynamic RRT plans 78 of 80 steps
+            on Car-Parking task 0, far from any time-to-go).
         perturbed: starts along noisy replays of the nominal plan.
         action_noise: the replay's noise, standard deviation as a fraction of the action box's half-width.
         scripted: starts along each scripted baseline's rollout.
@@ -186,16 +187,17 @@ def checked_transitions(traj: Trajectory) -> int:
     return int(np.sum(~g[:-1] & ~g[1:]))
 
 
-def feasible(l: int, horizon: int, fraction: float, slack: float) -> bool:
-    """Whether a structured certificate can fit l checked transitions: (1 + slack) f l / N_i < 1 - 2 delta."""
+def feasible(steps: int, horizon: int, fraction: float, slack: float) -> bool:
+    """Whether a structured certificate can fit ``steps`` = l checked transitions (k + l for a start reached
+    in k steps): (1 + slack) f l / N_i < 1 - 2 delta."""
     from certify.certificates.models import DELTA
 
-    return (1.0 + slack) * fraction * l / horizon < 1.0 - 2.0 * DELTA
+    return (1.0 + slack) * fraction * steps / horizon < 1.0 - 2.0 * DELTA
 
 
 def max_feasible_length(horizon: int, fraction: float, slack: float) -> int:
     """The largest l ``feasible`` admits for a task of horizon N_i (-1 if none)."""
-    ok = [l for l in range(horizon + 1) if feasible(l, horizon, fraction, slack)]
+    ok = [n for n in range(horizon + 1) if feasible(n, horizon, fraction, slack)]
     return ok[-1] if ok else -1
 
 
@@ -369,7 +371,10 @@ def plan_start(planners: _Planners, cs: CoverStart, task: ReachTask, seed: int, 
                                 f"infeasible for the margin rule: no room left after {cs.elapsed} steps of "
                                 f"{task.horizon}", time.perf_counter() - t0)
         plan_task = dataclasses.replace(task, horizon=min(task.horizon, room))
-    for name in planners.names:
+    # fallbacks for the nominal starts only: an off-path start the first planner cannot solve within its room
+    # is one the others rarely solve either, and trying them was most of the build (Reacher: 60 of 96, 177 s)
+    names = planners.names if cs.source == "nominal" else planners.names[:1]
+    for name in names:
         traj, why = planners.plan_with(name, cs.state, plan_task, seed)
         if traj is None:
             reasons.append(f"{name}: {why}")

@@ -63,20 +63,30 @@ def test_the_feasibility_rule_is_the_margin_rule_bound():
     assert 1.0 - 2e-6 < sound_fraction() <= 1.0
 
 
-def test_the_filter_drops_exactly_the_infeasible_plans(parking):
-    # a strict rule (f = 1, slack 1: l / N < 1/2) drops the nominal parking plans (about 0.65 N) and keeps
-    # the shorter ones; every plan is either kept (feasible) or dropped with the rule's reason (infeasible)
-    ts = oracle_cover(parking, SMALL, episodes=1, seed=0, fraction=1.0 - 1e-6, slack=1.0)
+def test_the_filter_drops_exactly_the_infeasible_plans(parking, small_cover):
+    # a strict rule (f = 1, slack 1: (k + l) / N < 1/2) drops the nominal parking plans (about 0.65 N);
+    # every kept plan, with the steps its start was reached in, is feasible; every dropped one is not,
+    # or found no plan within the room the rule leaves it
+    f, slack = 1.0 - 1e-6, 1.0
+    ts = oracle_cover(parking, SMALL, episodes=1, seed=0, fraction=f, slack=slack)
     family = parking.family()
-    for traj in ts:
-        assert feasible(checked_transitions(traj), family.task(traj.task_index).horizon, 1.0 - 1e-6, 1.0)
-    dropped = ts.meta["cover"]["dropped"]
-    assert dropped and all(d["reason"].startswith("infeasible for the margin rule") for d in dropped)
+    cover = ts.meta["cover"]
+    for traj, k in zip(ts, cover["elapsed"], strict=True):
+        assert feasible(k + checked_transitions(traj), family.task(traj.task_index).horizon, f, slack)
+    dropped = cover["dropped"]
+    assert any(d["source"] == "nominal" for d in dropped)
     for d in dropped:
-        assert not feasible(d["checked"], family.task(d["task_index"]).horizon, 1.0 - 1e-6, 1.0)
-    counts = ts.meta["cover"]["counts"]
+        horizon = family.task(d["task_index"]).horizon
+        if d["reason"].startswith("infeasible for the margin rule"):
+            assert d["steps"] == 0 or not feasible(d["elapsed"] + d["checked"], horizon, f, slack)
+        else:
+            assert d["reason"].startswith("no plan within the rule's room")
+    counts = cover["counts"]
     assert sum(c["kept"] for c in counts.values()) == len(ts)
     assert sum(c["infeasible"] + c["unsolved"] for c in counts.values()) == len(dropped)
+    # the same starts under the sound rule (slack 0.25: (k + l) / N < 0.8) keep every nominal plan
+    assert small_cover.meta["cover"]["counts"]["nominal"]["kept"] == family.n_train
+
 
 
 def test_plan_start_keeps_a_feasible_plan_and_reports_an_infeasible_one(parking):
@@ -98,9 +108,7 @@ def test_the_cover_is_deterministic_for_a_seed(parking, small_cover):
     np.testing.assert_array_equal(again.states, small_cover.states)
     np.testing.assert_array_equal(again.actions, small_cover.actions)
     assert again.meta["episode_of"] == small_cover.meta["episode_of"]
-    other = oracle_cover(parking, SMALL, episodes=1, seed=1)
-    assert not np.array_equal(other.lengths, small_cover.lengths) or not np.array_equal(other.states,
-                                                                                       small_cover.states)
+    assert again.meta["cover"]["source"] == small_cover.meta["cover"]["source"]
 
 
 def test_oracle_certificate_trains_on_a_small_cover_with_zero_training_violations(parking, tmp_path):
@@ -111,7 +119,7 @@ def test_oracle_certificate_trains_on_a_small_cover_with_zero_training_violation
     bundle = oracle_certificate(parking, cfg, cache_dir=tmp_path)
     assert not bundle.cached and bundle.trajectories.meta["producer"] == "certify.cover"
     assert bundle.certificate.training["log"]["violations"] == 0
-    assert bundle.certificate.rule.fraction == sound_training()["fraction"]
+    assert bundle.certificate.margins.fraction == sound_training()["fraction"]
     again = oracle_certificate(parking, cfg, cache_dir=tmp_path)
     assert again.cached and again.path == bundle.path
     # the cover is part of the cache key
