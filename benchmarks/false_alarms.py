@@ -97,12 +97,15 @@ class CertRun:
 
 
 def configs(seed: int, cover: dict | None = None) -> dict[str, OracleCertificateConfig]:
-    """The two certificates compared: before (no cover, lenient rule) and after (the default; ``cover``
-    overrides fields of its ``CoverConfig``)."""
+    """The certificates compared: before (no cover, lenient rule), the cover alone (lenient rule), the sound
+    rule alone (no cover), and after (the default: both; ``cover`` overrides fields of its ``CoverConfig``)."""
     after = OracleCertificateConfig(seed=seed)
     if cover:
         after = dataclasses.replace(after, cover=dataclasses.replace(after.cover, **cover))
-    return {"before": OracleCertificateConfig(seed=seed, cover=None, training={}), "after": after}
+    return {"before": OracleCertificateConfig(seed=seed, cover=None, training={}),
+            "cover only": dataclasses.replace(after, training={}),
+            "sound only": dataclasses.replace(after, cover=None),
+            "after": after}
 
 
 def rollouts(model, episodes: int, notify=print) -> list[Rollouts]:
@@ -139,7 +142,7 @@ def run_env(env: str, seeds: int, episodes: int, use_cache: bool, cover: dict | 
     model = make_model(env)
     notify(f"[{env}] rollouts")
     sets = rollouts(model, episodes, notify)
-    runs: dict[str, list[CertRun]] = {"before": [], "after": []}
+    runs: dict[str, list[CertRun]] = {name: [] for name in configs(0)}
     for seed in range(seeds):
         for name, cfg in configs(seed, cover).items():
             t0 = time.perf_counter()
@@ -151,12 +154,12 @@ def run_env(env: str, seeds: int, episodes: int, use_cache: bool, cover: dict | 
             for s in sets:
                 run.measures[s.label] = measure(bundle.certificate, s.ts, model.violates)
             runs[name].append(run)
-            cover = (bundle.trajectories.meta or {}).get("cover") if bundle.trajectories is not None else None
-            dropped = "" if cover is None else (
+            made = (bundle.trajectories.meta or {}).get("cover") if bundle.trajectories is not None else None
+            dropped = "" if made is None else (
                 f", cover {len(bundle.trajectories)} trained on, "
-                f"{sum(c['infeasible'] for c in cover['counts'].values())} dropped as infeasible, "
-                f"{sum(c['unsolved'] for c in cover['counts'].values())} unsolved, "
-                f"{len(cover.get('refit_dropped', []))} dropped by the refit, built in {cover['seconds']:.0f} s")
+                f"{sum(c['infeasible'] for c in made['counts'].values())} dropped as infeasible, "
+                f"{sum(c['unsolved'] for c in made['counts'].values())} unsolved, "
+                f"{len(made.get('refit_dropped', []))} dropped by the refit, built in {made['seconds']:.0f} s")
             notify(f"[{env}] {name} seed {seed}: {run.training_trajectories} training trajectories, "
                    f"{run.training_violations} training violations, {seconds:.1f} s"
                    f"{' (cached)' if bundle.cached else ''}{dropped}")
@@ -173,7 +176,7 @@ def _stat(values: list[float]) -> str:
 
 
 def _ratio(after: list[float], before: list[float]) -> str:
-    a, b = np.nanmean(after) if after else np.nan, np.nanmean(before) if before else np.nan
+    a, b = (float(np.mean(v)) if v and np.isfinite(v).all() else np.nan for v in (after, before))
     if not np.isfinite(a) or not np.isfinite(b):
         return "-"
     if b == 0:
@@ -182,20 +185,23 @@ def _ratio(after: list[float], before: list[float]) -> str:
 
 
 def print_env(env: str, sets: list[Rollouts], runs: dict) -> None:
-    before, after = runs["before"], runs["after"]
+    after = runs["after"]
     print(f"\n## {env}: false alarms (solved trajectories not certified), before -> after the oracle cover")
-    print("before: nominal CasADi oracle, f = 0.25, slack 3; after: oracle cover, sound rule f = 1, slack 0.25")
-    head = (f"{'agent':<22} {'solved':>9} {'false alarms % before':>22} {'after':>16} {'ratio':>6} "
-            f"{'viol. % before':>15} {'after':>15} {'failed w/o viol. % before':>26} {'after':>12}")
-    print(head)
+    print("before: nominal CasADi oracle, lenient rule f = 0.25, slack 3; cover only: the oracle cover, lenient rule; "
+          "sound only: nominal oracle, sound rule f = 1, slack 0.25; after (the default): cover and sound rule")
+    print(f"{'agent':<22} {'solved':>9} | false alarms %: {'before':>16} {'cover only':>16} {'sound only':>16} "
+          f"{'after':>16} {'ratio':>6} | viol. %: {'before':>14} {'after':>14} | failed w/o viol. %: "
+          f"{'before':>6} {'after':>6}")
     for s in sets:
-        mb, ma = [r.measures[s.label] for r in before], [r.measures[s.label] for r in after]
-        fb, fa = [m.false_alarm_pct for m in mb], [m.false_alarm_pct for m in ma]
-        print(f"{s.label:<22} {f'{mb[0].solved}/{mb[0].solved + mb[0].failed}':>9} {_stat(fb):>22} {_stat(fa):>16} "
-              f"{_ratio(fa, fb):>6} {_stat([m.violation_pct for m in mb]):>15} "
-              f"{_stat([m.violation_pct for m in ma]):>15} {_stat([m.failed_silent_pct for m in mb]):>26} "
-              f"{_stat([m.failed_silent_pct for m in ma]):>12}")
-    for name, rs in (("before", before), ("after", after)):
+        m = {name: [r.measures[s.label] for r in rs] for name, rs in runs.items()}
+        fa = {name: [x.false_alarm_pct for x in ms] for name, ms in m.items()}
+        mb, ma = m["before"], m["after"]
+        print(f"{s.label:<22} {f'{mb[0].solved}/{mb[0].solved + mb[0].failed}':>9} | {'':>15} "
+              f"{_stat(fa['before']):>16} {_stat(fa['cover only']):>16} {_stat(fa['sound only']):>16} "
+              f"{_stat(fa['after']):>16} {_ratio(fa['after'], fa['before']):>6} | {'':>8} "
+              f"{_stat([x.violation_pct for x in mb]):>14} {_stat([x.violation_pct for x in ma]):>14} | {'':>18} "
+              f"{_stat([x.failed_silent_pct for x in mb]):>6} {_stat([x.failed_silent_pct for x in ma]):>6}")
+    for name, rs in runs.items():
         print(f"{name}: training violations per seed {[r.training_violations for r in rs]}, training trajectories "
               f"{[r.training_trajectories for r in rs]}, certificate seconds {[round(r.seconds, 1) for r in rs]}")
     # the issue's goals, on the after certificate
