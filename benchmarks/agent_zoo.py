@@ -48,7 +48,7 @@ MANIFEST = "manifest.json"
 EPISODES = 2
 """Episodes per task in the ground-truth table (seed 0)."""
 
-SHIPPED = Path(__file__).resolve().parent.parent / "examples" / "agents"
+SHIPPED = Path(__file__).resolve().parent.parent / "certify" / "agents" / "shipped"
 """The shipped demo PPO agents (Car-Parking only)."""
 
 

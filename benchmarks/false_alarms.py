@@ -13,7 +13,7 @@ trained with ``--seeds`` seeds:
 Rollouts (``certify.agents.load_agent(spec, model).rollout``, seed 0, ``--episodes``
 per task): the CasADi oracle on the test tasks (its own test trajectories), the
 env's scripted baselines and the shipped demo agents of the env
-(``examples/agents``) on every task, and ``scripted:random``. Checked with
+(``certify/agents/shipped``) on every task, and ``scripted:random``. Checked with
 ``verifiers.empirical.check`` and the absorbing-failure check on (``unsafe=
 model.violates``: an episode ended by a collision counts one violation more).
 

@@ -3,7 +3,7 @@
     python benchmarks/repair.py [--env parking|reacher|fetch|all] [--seeds 5] [--holdout-seeds 5] \
         [--other-seeds 3] [--rounds 3] [-o results/repair]
 
-- parking: the shipped ``examples/agents/ppo_time.zip`` (fails test tasks 17-19 by collision),
+- parking: the shipped ``certify/agents/shipped/ppo_time.zip`` (fails test tasks 17-19 by collision),
   repaired with the default settings (3 rounds, tasks 5-19) for each seed 0..seeds-1, and
   again with ``--holdout 13-19`` (counterexamples from tasks 5-12 only) for each seed
   0..holdout_seeds-1. The seed seeds the evaluation starts, the repair rollouts, the
@@ -39,7 +39,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-PPO_TIME = ROOT / "examples" / "agents" / "ppo_time.zip"
+PPO_TIME = ROOT / "certify" / "agents" / "shipped" / "ppo_time.zip"
 GOALS = {"test_solved": 29, "violation_pct": 1.0, "seconds": 300.0}
 
 

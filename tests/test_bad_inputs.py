@@ -35,6 +35,7 @@ def C(id: str, *argv: str, setup: str = "") -> Case:  # noqa: N802 - reads like 
     return Case(id, tuple(argv), setup)
 
 
+SHIPPED = Path(__file__).resolve().parents[1] / "certify" / "agents" / "shipped"
 CHECK_T = ("check", "--trajectories", "{traj}", "--certificate", "{cert}", "-o", "{out}")
 CHECK_A = ("check", "--agent", "scripted:random", "--certificate", "{cert}", "--tasks", "0-6", "-o", "{out}")
 COMPARE = ("compare", "--agent", "scripted:random", "--certificate", "{cert}", "--tasks", "0-6", "-o", "{out}")
@@ -46,7 +47,18 @@ DEMO = ("demo", "--tasks", "0-6", "--episodes", "1", "--oracle-episodes", "1", "
 TRAIN_AGENT = ("train-agent", "--variant", "clip-x", "--timesteps", "64", "--eval-episodes", "0", "-o",
                "{out}/a.zip")
 
+BENCH = ("benchmark", "--env", "parking", "--quick", "-o", "{out}")
+REPAIR = ("repair", "--env", "parking", "--tasks", "5-6", "-o", "{out}/r.zip")
+
 CASES = [
+    # agents, benchmark, repair
+    C("agents-env-bogus", "agents", "--env", "nope"),
+    C("benchmark-env-bogus", "benchmark", "--env", "nope", "-o", "{out}"),
+    C("benchmark-repetitions-zero", *BENCH, "--repetitions", "0"),
+    C("benchmark-agent-missing", *BENCH, "--agent", "{out}/nope.zip"),
+    C("repair-agent-missing", *REPAIR, "--agent", "{out}/nope.zip"),
+    C("repair-rounds-negative", *REPAIR, "--agent", "{ppo}", "--rounds", "-1"),
+    C("repair-algorithm-cannot-be-tuned", *REPAIR, "--agent", "{ars}"),
     # check, trajectories
     C("check-fail-over-nan", *CHECK_T, "--fail-over", "nan"),
     C("check-fail-over-negative", *CHECK_T, "--fail-over", "-5"),
@@ -188,6 +200,13 @@ CASES = [
 
 # what each refusal must name (a part of its one line)
 NEEDLES = {
+    "agents-env-bogus": "unknown environment 'nope'",
+    "benchmark-env-bogus": "unknown environment 'nope'",
+    "benchmark-repetitions-zero": "'--repetitions'",
+    "benchmark-agent-missing": "nope.zip: no such agent file",
+    "repair-agent-missing": "nope.zip: no such file",
+    "repair-rounds-negative": "'--rounds'",
+    "repair-algorithm-cannot-be-tuned": "ARS agent cannot be fine-tuned",
     "check-fail-over-nan": "'--fail-over': nan is not a finite number",
     "check-fail-over-negative": "'--fail-over': -5 is below 0",
     "check-fail-over-above-100": "'--fail-over': 150 is above 100",
@@ -311,7 +330,8 @@ def make_assets(folder: Path) -> dict[str, str]:
     train = follower.select(follower.task_index < 5)
     paths = {"tmp": folder, "traj": folder / "follower.npz", "cert": folder / "cert.pt",
              "lstm": folder / "lstm.pt", "empty": folder / "empty.npz", "unsolved": folder / "random.npz",
-             "reacher": folder / "reacher.npz", "text": folder / "notes.txt"}
+             "reacher": folder / "reacher.npz", "text": folder / "notes.txt",
+             "ppo": SHIPPED / "ppo_time.zip", "ars": SHIPPED / "parking_ars_linear.zip"}
     follower.save(paths["traj"])
     for network, path in (("mlp", paths["cert"]), ("lstm", paths["lstm"])):
         cert, _ = train_certificate(train, parking.family(), model=network, seed=0, max_steps=20, min_steps=0)

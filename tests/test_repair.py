@@ -13,7 +13,7 @@ import pytest
 from certify.cli import main
 from certify.files import sha256_file
 
-PPO_TIME = Path(__file__).resolve().parents[1] / "examples" / "agents" / "ppo_time.zip"
+PPO_TIME = Path(__file__).resolve().parents[1] / "certify" / "agents" / "shipped" / "ppo_time.zip"
 
 
 def _short(tmp_path: Path, cert_path: Path, *extra: str) -> list[str]:

@@ -17,8 +17,11 @@ def agents_command(
     from rich.table import Table
 
     from certify.agents.shipped import FOLDER, manifest, read_member
+    from certify.envs import env_spec
     from certify.evaluation import shipped_agents
 
+    if env is not None:
+        env = env_spec(env).name  # an unknown name is one line naming the choices (exit 2)
     entries = manifest()
     rows = []
     for path in shipped_agents(env):
