@@ -438,7 +438,8 @@ def check_trajectories(ts: TrajectorySet, certificate, out_dir: str | os.PathLik
     Args:
         ts: the trajectories.
         certificate: a loaded certificate (``load_certificate_file``) of the trajectories' family.
-        threshold: a task passes at at most this violation %.
+        threshold: the pass rule's violation % (a task passes when every trajectory reached the goal and its
+            violations are at most floor(threshold % x checks), at least 1).
         agent: the agent's name in the report (default: the set's meta).
         certificate_path: the certificate's file (recorded with its sha256).
         fmt: counterexample format, "parquet" or "npz".

@@ -105,7 +105,8 @@ class RepairConfig:
         label: "plan" (every state along the plan, DAgger-style) or "first" (the first action).
         planner: the oracle planner (``planners.registry``).
         fit_steps, batch_size, lr, reg_weight: fine-tuning (``TunablePolicy.fit``).
-        threshold: a task passes at at most this violation %.
+        threshold: the pass rule's violation % (a task passes when every trajectory reached the goal and its
+            violations are at most floor(threshold % x checks), at least 1).
         keep: which round's agent is written to the output: "best" (on validation rollouts) or "last".
     """
 

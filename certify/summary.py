@@ -88,7 +88,8 @@ def write_summary(path: str | os.PathLike, title: str, scores: Sequence[AgentSco
                   images: Sequence[str | os.PathLike] = (), notes: Sequence[str] = ()) -> Path:
     """A short Markdown summary: the table of scores, then the pictures (paths relative to ``path``)."""
     path = Path(path)
-    lines = [f"# {title}", "", f"A test task passes when its violation % is at most {threshold:g} %.", "",
+    lines = [f"# {title}", "", f"A test task passes when every one of its trajectories ended in the goal and its "
+                               f"violations are at most {threshold:g} % of its checks (at least one allowed).", "",
              "| agent | certificate | test tasks passed | test trajectories solved | violation % "
              "| solved all training tasks |",
              "|---|---|---|---|---|---|"]

@@ -173,7 +173,8 @@ def comparison_table(runs, threshold: float):
 
     from certify.summary import training_label
 
-    table = Table(title=f"test tasks (a task passes at <= {threshold:g} % violations)")
+    table = Table(title=f"test tasks (a task passes when every trajectory reached the goal, within {threshold:g} % "
+                        "violations, at least one allowed)")
     for col in ("agent", "certificate", "solved", "passed", "violation %", "training solved"):
         table.add_column(col, justify="right", no_wrap=col in ("agent", "certificate"))
     for r in runs:
