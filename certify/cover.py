@@ -162,7 +162,7 @@ class CoverConfig:
     relative_margin: float = 0.05
     shorten: int = 0
     shorten_ratio: float = 0.85
-    refit: int = 2
+    refit: int = 5
     planner_settings: dict = field(default_factory=lambda: {"ompl": {"time_limit": 2.0}})
 
     def __post_init__(self) -> None:
@@ -546,7 +546,7 @@ class CoverFit:
 
 
 def train_on_cover(cover: TrajectorySet, family: TaskFamily, network: str = "mlp", param: str = "structured",
-                   seed: int = 0, refit: int = 2, **training) -> CoverFit:
+                   seed: int = 0, refit: int = 5, **training) -> CoverFit:
     """Train a certificate on a cover; refit without the cover plans it violates (``refit`` rounds).
 
     The feasibility filter sees one plan at a time; two feasible plans can still conflict (nearby
