@@ -80,6 +80,24 @@ seeded ``certify.tasks.start_states`` every rollout uses):
    k matters as much: on Car-Parking, filtering on l alone kept plans from perturbed
    and random states whose k + l exceeded the bound, and their conflicts with the
    nominal data gave 12 training violations and 30 % oracle test violations.
+   Off-path starts are planned under the task with its horizon cut to that room
+   (``max_feasible_length`` - k + 1 steps), so planners search only for plans the
+   filter can keep; a start left no room is dropped unplanned.
+
+5. conflicts the filter cannot see (``train_on_cover``): two feasible plans from
+   nearby states can still demand incompatible V (on Car-Parking, a random walk from
+   the last nominal states that leaves the car just outside the spot, misaligned and
+   12 steps from it, where the nominal data has V at its floor). The certificate is
+   trained, the cover plans it violates are dropped (never the nominal ones), and it
+   is retrained, up to ``CoverConfig.refit`` rounds.
+
+Measured (``python -m benchmarks.false_alarms``; the report of issue 11 item 3 has the
+tables): the cover is what makes the sound rule trainable on Reacher (CasADi's nominal
+plans use 77-92 % of the horizon: 19-28 training violations without the cover, 0 with
+it) and what removes Fetch's false alarms on other paths; on Car-Parking, whose test
+tasks need a steeper V in relative coordinates than the training tasks (D_i / N_i grows
+from 0.15 to 0.19 over tasks 0..19) and leave the sound rule about 10 % headroom, it
+did not help and made the oracle's own test trajectories fail more often.
 
 Episode numbers: the nominal starts keep their episodes 0..E-1 (as ``plan_oracle``
 numbers them); cover trajectories of task i get episodes in a block of their own

@@ -159,7 +159,7 @@ def test_the_default_cover_of_every_env_solves_and_is_feasible(env):
     rule = sound_training()
     ts = oracle_cover(model, CoverConfig(), episodes=4, seed=0, fraction=rule["fraction"], slack=rule["slack"])
     assert len(ts) > 4 * family.n_train
-    for traj in ts:
+    for traj, k in zip(ts, ts.meta["cover"]["elapsed"], strict=True):
         assert traj.solved and traj.goal_mask[-1]
-        assert feasible(checked_transitions(traj), family.task(traj.task_index).horizon, rule["fraction"],
+        assert feasible(k + checked_transitions(traj), family.task(traj.task_index).horizon, rule["fraction"],
                         rule["slack"])
