@@ -24,7 +24,9 @@ Checking (files written by ``certify.reports``):
 
 Progress goes through optional callbacks: ``notify(message)`` for one-line messages,
 and ``progress(label, total)``, a context manager yielding a callable that takes the
-number of items done so far (or None). Refusals raise ``certify.errors.CertifyError``.
+number of items done so far (or None). Refusals raise ``certify.errors.CertifyError``; the
+places a run writes to (its output folder, the cache folder) are checked before any work
+(``certify.files.ensure_writable``).
 """
 
 from __future__ import annotations
@@ -33,7 +35,6 @@ import hashlib
 import json
 import os
 import time
-import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager, contextmanager
 from dataclasses import asdict, dataclass, field
@@ -41,7 +42,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from certify.envs.base import EnvModel
-from certify.errors import CertifyError
+from certify.errors import CertifyError, TrajectoryFileError
+from certify.files import ensure_writable
 from certify.reports import (
     AgentRun,
     CheckRun,
@@ -59,9 +61,11 @@ if TYPE_CHECKING:
     from certify.cover import CoverConfig
 
 __all__ = [
-    "AgentRun", "CertificateBundle", "CheckRun", "DemoRun", "MismatchError", "OracleCertificateConfig",
+    "MAX_TASK_INDEX", "AgentRun", "CertificateBundle", "CheckRun", "DemoRun", "MismatchError",
+    "OracleCertificateConfig",
     "TaskRangeError", "agent_certificate", "cache_root", "certificate_constraints", "check_agent",
-    "check_trajectories", "demo_agents", "evaluate_agents", "load_agents", "load_certificate_file", "model_of",
+    "check_feed", "check_trajectories", "demo_agents", "ensure_same_env", "evaluate_agents", "load_agents",
+    "load_certificate_file", "model_of",
     "oracle_certificate", "plan_oracle", "resolve_certificates", "run_demo", "score", "shipped_agents",
     "solved_all_training", "task_indices", "training_set", "trajectory_env",
 ]
@@ -71,8 +75,10 @@ Notify = Callable[[str], None]
 ProgressBar = Callable[[str, int], AbstractContextManager[Callable[[int], None] | None]]
 """``progress(label, total)``: a context manager yielding ``update(done)`` (or None for no display)."""
 
-# the shipped demo agents (SB3 zips with a certify.json member naming their env)
-EXAMPLE_AGENTS = Path(__file__).resolve().parents[1] / "examples" / "agents"
+MAX_TASK_INDEX = 999
+"""The greatest task index certify works on: task i's horizon grows with i (Car-Parking's task 999 has
+10,070 steps) and building task i applies the family's updates i times, so a range such as 0-100000
+would run for hours; every family's default split is far below it."""
 
 
 class MismatchError(CertifyError):
@@ -99,22 +105,32 @@ def task_indices(model: EnvModel | None, tasks: str | Sequence[int] | None,
     """The task indices to work on: ``tasks`` ("5-19", "0,2,4", or indices), else ``default``, else all tasks.
 
     "All tasks" is ``range(model.family().n_tasks)`` (training and test tasks); ``model``
-    may be None when ``tasks`` or ``default`` is given. A bad range raises ``TaskRangeError``.
+    may be None when ``tasks`` or ``default`` is given. A bad range, or one beyond
+    ``MAX_TASK_INDEX``, raises ``TaskRangeError``.
     """
     from certify.tasks import parse_task_range
 
     if isinstance(tasks, str):
         try:
-            return parse_task_range(tasks)
+            return _capped(parse_task_range(tasks), tasks)
         except ValueError as e:
             raise TaskRangeError(str(e)) from None
     if tasks is not None:
-        return [int(i) for i in tasks]
+        return _capped([int(i) for i in tasks], tasks)
     if default is not None:
         return list(default)
     if model is None:
         raise TaskRangeError("no tasks given and no model to take all tasks of")
     return list(range(model.family().n_tasks))
+
+
+def _capped(indices: list[int], text: object) -> list[int]:
+    if indices and max(indices) > MAX_TASK_INDEX:
+        raise TaskRangeError(f"task range {text!r} goes beyond task {MAX_TASK_INDEX}, the greatest certify works on "
+                             "(horizons grow with the task index)")
+    if indices and min(indices) < 0:
+        raise TaskRangeError(f"task indices are non-negative, got {min(indices)}")
+    return indices
 
 
 def counting(update: Callable[[int], None] | None) -> Callable[..., None] | None:
@@ -206,8 +222,12 @@ class OracleCertificateConfig:
 
     def key(self, model: EnvModel) -> str:
         from certify import __version__
+        from certify.certificates import TrainingConfig
 
-        blob = json.dumps({"config": asdict(self), "model": model.describe(), "certify": __version__},
+        # the resolved training defaults too: a changed default (margin rule, slack) must not hit an old cache
+        training = asdict(TrainingConfig.from_kwargs(**self.training))
+        blob = json.dumps({"config": asdict(self), "training": training, "model": model.describe(),
+                           "certify": __version__},
                           sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()
 
@@ -298,6 +318,8 @@ def resolve_certificates(model: EnvModel, paths: Sequence[str | os.PathLike] = (
                                     f"not {model.name!r}")
             bundles.append(CertificateBundle(cert, Path(p), None, False, Path(p).stem))
         return bundles
+    # planning and training take minutes: a cache folder that cannot be written is refused first
+    ensure_writable(cache_root(), "the cache folder (CERTIFY_CACHE)", folder=True)
     bundle = oracle_certificate(model, notify=notify)
     _say(notify, f"default certificate: {bundle.path} ({'cached' if bundle.cached else 'trained now'})")
     return [bundle]
@@ -331,10 +353,15 @@ def trajectory_env(ts: TrajectorySet, env: str | None = None) -> tuple[str, dict
 
 def model_of(ts: TrajectorySet, env: str | None = None) -> EnvModel:
     """The environment model a trajectory set was made on (``trajectory_env``), refused if its states do not fit."""
-    from certify.envs import make_model
+    from certify.envs import env_spec, make_model
 
     name, params = trajectory_env(ts, env)
     model = make_model(name, **params)
+    recorded = ts.meta.get("env")
+    if env is not None and recorded and env_spec(env).name != env_spec(recorded).name:
+        dims = f", with states of dimension {ts.state_dim}; {name!r} has {model.state_dim}" \
+            if ts.state_dim != model.state_dim else ""
+        raise MismatchError(f"--env {env}: the trajectories are of environment {recorded!r}{dims}")
     if ts.state_dim != model.state_dim:
         raise MismatchError(f"the trajectories have states of dimension {ts.state_dim}, environment {name!r} has "
                             f"{model.state_dim}")
@@ -379,14 +406,33 @@ def _differing_params(ts_params, cert_params) -> list[str]:
     return out
 
 
+def ensure_same_env(ts: TrajectorySet, certificate, what: str = "the trajectories") -> None:
+    """Refuse (``MismatchError``) a trajectory set of another environment or task family than the certificate's."""
+    if certificate.env and ts.meta.get("env") and ts.meta["env"] != certificate.env:
+        raise MismatchError(f"{what} are of environment {ts.meta['env']!r}, the certificate of "
+                            f"{certificate.env!r}")
+    differ = _differing_params(ts.meta.get("params"), getattr(certificate, "family_params", None))
+    if differ:
+        raise MismatchError(f"{what}' task family differs from the certificate's ({'; '.join(differ)}): "
+                            "the certificate's tasks (goals, starts, horizons, eps) are not those the trajectories "
+                            "were made on")
+
+
+def check_feed(certificate, feed: str | None) -> None:
+    """Refuse an LSTM feeding (``--feed``) for a certificate that is not an LSTM (it would be ignored)."""
+    if feed is not None and getattr(certificate, "model", None) != "lstm":
+        raise CertifyError(f"--feed {feed}: the feeding applies to LSTM certificates; this is a "
+                           f"{getattr(certificate, 'kind', type(certificate).__name__)} certificate")
+
+
 def check_trajectories(ts: TrajectorySet, certificate, out_dir: str | os.PathLike, threshold: float = 10.0,
                        agent: str | None = None, certificate_path: str | os.PathLike | None = None,
                        fmt: str = "parquet", feed: str | None = None, inputs: dict | None = None,
                        seeds: dict | None = None, plots: bool = True, unsafe: Callable | None = None,
-                       extra: dict | None = None) -> CheckRun:
-    """Check ``ts`` against ``certificate`` (Definition 3.2) and write the check's files under ``out_dir``.
+                       extra: dict | None = None, plain: bool = False) -> CheckRun:
+    """Check ``ts`` against ``certificate`` (reach-avoid Definition 3.2) and write the check's files under ``out_dir``.
 
-    Writes report.json, counterexamples.FMT and (``plots``) certificate_values.png|svg and
+    Writes report.json, trajectories.parquet, counterexamples.FMT and (``plots``) certificate_values.png|svg and
     training_loss.png|svg (``certify.reports.write_check_files``), as ``certify check`` does.
 
     Args:
@@ -398,28 +444,25 @@ def check_trajectories(ts: TrajectorySet, certificate, out_dir: str | os.PathLik
         fmt: counterexample format, "parquet" or "npz".
         feed: LSTM feeding ("single" or "concatenated"; default: the certificate's).
         inputs, seeds: recorded in the report's provenance (inputs: name -> file).
-        unsafe: a constraint-violation predicate on states (e.g. ``model.violates``): turns on the
-            absorbing-failure check of ``verifiers.empirical`` (an episode ended by a collision is
-            one condition-2 violation more); the report says whether it was on.
+        unsafe: the unsafe-set predicate on states (default: the certificate's environment's
+            ``model.violates``; ``verifiers.empirical``).
         extra: further top-level keys of the report.
-    Raises ``MismatchError`` when the trajectories are of another environment or family.
+        plain: check plain Definition 3.2 (no reach-avoid lift, no absorbing checks); the report says which.
+    Raises ``MismatchError`` when the trajectories are of another environment or family,
+    ``TrajectoryFileError`` for an empty set, ``CertifyError`` for a ``feed`` of a non-LSTM certificate.
     """
     from verifiers.counterexamples import WRITERS
     from verifiers.empirical import check
 
     if fmt not in WRITERS:
         raise CertifyError(f"unknown counterexample format {fmt!r}; choose one of: {', '.join(sorted(WRITERS))}")
-    if certificate.env and ts.meta.get("env") and ts.meta["env"] != certificate.env:
-        raise MismatchError(f"the trajectories are of environment {ts.meta['env']!r}, the certificate of "
-                            f"{certificate.env!r}")
-    differ = _differing_params(ts.meta.get("params"), getattr(certificate, "family_params", None))
-    if differ:
-        raise MismatchError(f"the trajectories' task family differs from the certificate's ({'; '.join(differ)}): "
-                            "the certificate's tasks (goals, starts, horizons, eps) are not those the trajectories "
-                            "were made on")
-    result = check(certificate, ts, certificate.family, threshold=threshold, feed=feed, unsafe=unsafe)
+    if len(ts) == 0:  # a check of nothing would pass with "100 % of trajectories without violation"
+        raise TrajectoryFileError("the trajectory set holds no trajectory: there is nothing to check")
+    ensure_same_env(ts, certificate)
+    check_feed(certificate, feed)
+    result = check(certificate, ts, certificate.family, threshold=threshold, feed=feed, unsafe=unsafe, plain=plain)
     report = check_report(result, certificate, ts, agent=agent, certificate_path=certificate_path, seeds=seeds,
-                          inputs=inputs, absorbing=unsafe is not None, extra=extra)
+                          inputs=inputs, extra=extra)
     return CheckRun(result, report, write_check_files(result, report, certificate, out_dir, fmt=fmt, plots=plots))
 
 
@@ -454,20 +497,21 @@ def load_agents(specs: Sequence[str], model: EnvModel, trust: bool = False, stoc
     return [load_agent(s, model, trust=trust, deterministic=not stochastic, algo=algo) for s in specs]
 
 
-def _agent_inputs(description: dict, cert_path: Path) -> dict:
-    """The input files of an agent's check: the certificate, and the agent's zip where it is one."""
-    inputs = {"certificate": cert_path}
-    spec = description.get("spec", "")
-    if spec.endswith(".zip") and Path(spec).is_file():
-        inputs["agent"] = Path(spec)
-    return inputs
+def _agent_inputs(agent, cert_path: Path) -> dict[str, Path]:
+    """The input files of an agent's check: the certificate and the agent's own (``agent.input_files()``).
+
+    An SB3 agent's are its zip (``agent``) and the ``vecnormalize`` statistics it was loaded with.
+    """
+    files = agent.input_files() if hasattr(agent, "input_files") else {}
+    return {"certificate": cert_path, **{role: Path(p) for role, p in files.items() if Path(p).is_file()}}
 
 
 def evaluate_agents(agents: Sequence, model: EnvModel, certificates: Sequence[CertificateBundle],
                     tasks: Sequence[int], episodes: int, seed: int, out_dir: str | os.PathLike,
                     threshold: float = 10.0, rl_certificates: bool = False, single: bool = False,
                     fmt: str = "parquet", unsafe: Callable | None = None, feed: str | None = None,
-                    notify: Notify | None = None, progress: ProgressBar | None = None) -> list[AgentRun]:
+                    notify: Notify | None = None, progress: ProgressBar | None = None,
+                    plain: bool = False) -> list[AgentRun]:
     """Roll out every agent on ``tasks`` and check it against every certificate (and its own, if asked).
 
     Files (``certify.reports``): ``out_dir/agents/NAME/trajectories.npz`` and one check's files
@@ -480,12 +524,12 @@ def evaluate_agents(agents: Sequence, model: EnvModel, certificates: Sequence[Ce
         tasks, episodes, seed: the rollouts (every task ``episodes`` times, start states seeded).
         rl_certificates: also train each agent's own certificate on its solving training-task
             trajectories (the paper's "RL-trained" bar; not for oracle agents, whose own is the oracle's).
-        unsafe, feed, fmt, threshold: as in ``check_trajectories``.
+        unsafe, feed, fmt, threshold, plain: as in ``check_trajectories``.
         notify, progress: progress callbacks (module docstring).
     Returns one ``AgentRun`` per agent, in order; their scores are Figure 2's bars (``write_comparison``).
     """
     family = model.family()
-    out_dir = Path(out_dir)
+    out_dir = ensure_writable(out_dir, "the output folder", folder=True)  # before any rollout
     taken: set[str] = set()
     runs = []
     for agent in agents:
@@ -508,7 +552,7 @@ def evaluate_agents(agents: Sequence, model: EnvModel, certificates: Sequence[Ce
             where = base if single else out_dir / check_folder(name, b.label)
             check = check_trajectories(ts, b.certificate, where, threshold=threshold, agent=agent.name,
                                        certificate_path=b.path, fmt=fmt, seeds={"rollout": seed}, unsafe=unsafe,
-                                       feed=feed, inputs=_agent_inputs(run.description, b.path),
+                                       feed=feed, inputs=_agent_inputs(agent, b.path), plain=plain,
                                        extra={"agent_description": run.description, "certificate_label": b.label})
             run.checks[b.label] = check
             run.scores.append(score(name, b.label, check, trained_ok))  # unique: the figure keys bars by it
@@ -519,14 +563,15 @@ def evaluate_agents(agents: Sequence, model: EnvModel, certificates: Sequence[Ce
 def check_agent(agent, model: EnvModel, certificate: CertificateBundle, tasks: Sequence[int], episodes: int,
                 seed: int, out_dir: str | os.PathLike, threshold: float = 10.0, fmt: str = "parquet",
                 unsafe: Callable | None = None, feed: str | None = None, notify: Notify | None = None,
-                progress: ProgressBar | None = None) -> AgentRun:
+                progress: ProgressBar | None = None, plain: bool = False) -> AgentRun:
     """One agent against one certificate, as ``certify check --agent``: files directly under ``out_dir``.
 
     Writes the check's files (``check_trajectories``) and the rollouts as ``trajectories.npz``
     (appended to the check's ``files``). The returned run's ``checks`` holds the one check.
     """
     (run,) = evaluate_agents([agent], model, [certificate], tasks, episodes, seed, out_dir, threshold=threshold,
-                             single=True, fmt=fmt, unsafe=unsafe, feed=feed, notify=notify, progress=progress)
+                             single=True, fmt=fmt, unsafe=unsafe, feed=feed, notify=notify, progress=progress,
+                             plain=plain)
     path = Path(out_dir) / "trajectories.npz"
     run.trajectories.save(path)
     run.checks[certificate.label].files.append(path)
@@ -536,32 +581,40 @@ def check_agent(agent, model: EnvModel, certificate: CertificateBundle, tasks: S
 # --- the demo --------------------------------------------------------------------------------------------------
 
 
-def shipped_agents(env: str, folder: Path = EXAMPLE_AGENTS) -> list[Path]:
-    """The demo agents shipped in ``examples/agents/`` that were trained on ``env``.
+def shipped_agents(env: str | None = None, folder: Path | None = None) -> list[Path]:
+    """The agents shipped with certify (package data ``certify/agents/shipped/``) trained on ``env`` (all: None).
 
     A zip's environment is read from its ``certify.json`` member (plain JSON, written
-    by ``certify train-agent``); zips without one are not demo agents.
+    by ``certify train-agent``); zips without one are not shipped agents. ``folder``
+    looks elsewhere (``certify.agents.shipped.FOLDER`` by default; it resolves inside an
+    installed package too).
     """
+    from certify.agents.shipped import FOLDER, read_member
+
     found = []
+    folder = Path(folder) if folder is not None else FOLDER
     for path in sorted(folder.glob("*.zip")) if folder.is_dir() else []:
-        try:
-            with zipfile.ZipFile(path) as z:
-                doc = json.loads(z.read("certify.json"))
-        except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        doc = read_member(path)
+        if doc is None:
             continue
-        if (doc.get("training") or {}).get("env") == env:
+        if env is None or (doc.get("training") or {}).get("env") == env:
             found.append(path)
     return found
 
 
 def demo_agents(env: str, planner: str = "casadi", notify: Notify | None = None) -> list[str]:
-    """The agent specs the demo checks: the shipped agents of ``env`` (else its scripted baselines), the oracle."""
+    """The agent specs the demo checks: the shipped agents of ``env`` the manifest marks ``demo`` (all shipped
+    agents of ``env`` if it marks none; else its scripted baselines), then the oracle."""
+    from certify.agents.shipped import manifest
     from certify.policies import scripted_names
 
-    specs = [str(p) for p in shipped_agents(env)]
+    shipped = shipped_agents(env)
+    marked = manifest()
+    picked = [p for p in shipped if marked.get(p.stem, {}).get("demo")]
+    specs = [str(p) for p in picked or shipped]
     if not specs:  # no trained agents shipped for this env: its scripted baselines stand in
         specs = [f"scripted:{n}" for n in scripted_names(env) if n != "random"]
-        _say(notify, f"no shipped demo agents for {env!r} in examples/agents/: checking scripted baselines "
+        _say(notify, f"no shipped demo agents for {env!r} in certify/agents/shipped/: checking scripted baselines "
                      f"({', '.join(specs) or 'none'}) and the oracle")
     return [*specs, f"oracle:{planner}"]
 
@@ -595,8 +648,7 @@ def run_demo(model: EnvModel, out_dir: str | os.PathLike, planner: str = "casadi
     t0 = time.perf_counter()
     family = model.family()
     indices = task_indices(model, tasks)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = ensure_writable(out_dir, "the output folder", folder=True)
 
     _say(notify, f"1/3 planning oracle trajectories ({planner}) on training tasks {family.train_indices}")
     oracle = plan_oracle(model, planner, oracle_episodes, seed, progress=progress)

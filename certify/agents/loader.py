@@ -8,7 +8,8 @@ Agent specs (the ``--agent`` argument):
 - ``module:function`` or ``path.py:function``: a batch policy or a factory taking
   the env model (``certify.agents.callables``);
 - ``oracle:NAME``: a planner of the ``planners`` registry (``casadi``, ``ompl``);
-- ``scripted:NAME``: a scripted policy of ``certify.policies`` (``path-follower``, ``random``).
+- ``scripted:NAME``: a scripted policy of ``certify.policies`` (``path-follower``, ``random``);
+- ``shipped:NAME``: an agent shipped with certify (``certify.agents.shipped``; ``certify agents`` lists them).
 """
 
 from __future__ import annotations
@@ -38,12 +39,17 @@ def seeded_torch(seed: int) -> Iterator[None]:
         yield
 
 
-def _normalization_evidence(z_data: dict, params: ZooParams | None) -> str | None:
+OFF_POLICY = {"sac", "td3", "ddpg", "tqc", "crossq", "dqn", "qrdqn"}
+"""SB3 / sb3-contrib algorithms whose replay loop sets ``_last_original_obs`` with or without VecNormalize."""
+
+
+def _normalization_evidence(z_data: dict, params: ZooParams | None, algorithm: str) -> str | None:
     """Why the agent looks trained on normalized observations (None if nothing says so)."""
     if params is not None and params.normalize:
         return f"rl-zoo's {params.folder / 'config.yml'} says normalize"
-    # SB3 keeps the un-normalized observation only when training ran under VecNormalize
-    if z_data.get("_last_original_obs") not in (None, "None"):
+    # on-policy algorithms keep the un-normalized observation only when training ran under VecNormalize
+    # (base_class._setup_learn); off-policy ones store it at every step regardless, so it says nothing there
+    if algorithm.lower() not in OFF_POLICY and z_data.get("_last_original_obs") not in (None, "None"):
         return "its data records un-normalized observations (_last_original_obs), as SB3 does under VecNormalize"
     return None
 
@@ -89,7 +95,7 @@ def load_sb3_agent(spec: str, model: EnvModel, trust: bool = False, deterministi
                                  f"observations of shape {policy.observation_space.shape}")
     warnings: list[str] = []
     params = run_params(path, model.env_id)
-    evidence = _normalization_evidence(z.data, params) if normalizer is None else None
+    evidence = _normalization_evidence(z.data, params, algorithm.name) if normalizer is None else None
     if evidence is not None:
         looked = [path.parent / "vecnormalize.pkl", path.parent / env_folder_name(model.env_id) / "vecnormalize.pkl"]
         warnings.append(f"agent {path.name} looks trained on normalized observations ({evidence}), but no "
@@ -101,6 +107,8 @@ def load_sb3_agent(spec: str, model: EnvModel, trust: bool = False, deterministi
                         f"NormalizeObservation) whose statistics the zip does not hold; it is checked as the bare "
                         f"network on raw observations (save the statistics as SB3 VecNormalize instead)")
     policy.transform, policy.normalizer, policy.deterministic = transform, normalizer, bool(deterministic)
+    if transform is not None and transform.relative:
+        policy.relative = model.family().relative
     files = {"agent": path} if vec_path is None else {"agent": path, "vecnormalize": vec_path}
     info = {
         "algorithm": algorithm.name,
@@ -163,9 +171,18 @@ def load_oracle_agent(spec: str, model: EnvModel, trust: bool = False, determini
     return agent
 
 
+def load_shipped_agent(spec: str, model: EnvModel, trust: bool = False, deterministic: bool = True,
+                       algo: str | None = None) -> PolicyAgent:
+    """``shipped:NAME``: a zip shipped with certify (``certify.agents.shipped``), loaded like any SB3 zip."""
+    from certify.agents import shipped
+
+    return load_sb3_agent(shipped.resolve(spec), model, trust=trust, deterministic=deterministic, algo=algo)
+
+
 Loader = Callable[..., Agent]
 
-PREFIXES: dict[str, Loader] = {"oracle": load_oracle_agent, "scripted": load_scripted_agent}
+PREFIXES: dict[str, Loader] = {"oracle": load_oracle_agent, "scripted": load_scripted_agent,
+                               "shipped": load_shipped_agent}
 """Agent specs ``PREFIX:NAME`` and their loaders."""
 
 
