@@ -4,9 +4,11 @@ Per environment (``--env parking|reacher|fetch|all``), the same rollouts are che
 against two default certificates (``certify.evaluation.oracle_certificate``), each
 trained with ``--seeds`` seeds:
 
-- before: ``OracleCertificateConfig(cover=None, training={})``: trained on the CasADi
-  oracle's nominal trajectories alone, with the lenient margin rule of today's
-  ``TrainingConfig`` defaults (f = 0.25, slack 3);
+- before: ``OracleCertificateConfig(cover=None, training=LENIENT)``: trained on the
+  CasADi oracle's nominal trajectories alone, with the lenient margin rule the default
+  had before the verdict work (f = 0.25, slack 3);
+- cover only: the cover with the lenient rule; sound only: the nominal oracle with the
+  sound rule (each change alone);
 - after: the default, ``OracleCertificateConfig()``: the oracle cover
   (``certify.cover``) and the sound rule (f = 1, slack 0.25; ``sound_training``).
 
@@ -14,8 +16,9 @@ Rollouts (``certify.agents.load_agent(spec, model).rollout``, seed 0, ``--episod
 per task): the CasADi oracle on the test tasks (its own test trajectories), the
 env's scripted baselines and the shipped demo agents of the env
 (``certify/agents/shipped``) on every task, and ``scripted:random``. Checked with
-``verifiers.empirical.check`` and the absorbing-failure check on (``unsafe=
-model.violates``: an episode ended by a collision counts one violation more).
+``verifiers.empirical.check`` (reach-avoid) and the absorbing-failure check on
+(``unsafe=model.violates``: an episode ended by a collision counts one violation more);
+a trajectory is a false alarm when it solved its task and is not ``certified``.
 
 Printed per env and agent (mean and min..max over seeds): solved trajectories; the
 false-alarm rate = solved trajectories with at least one violation of conditions 2/3
@@ -49,6 +52,8 @@ from certify.trajectories import TrajectorySet
 from verifiers.empirical import check
 
 ENVS = ("parking", "reacher", "fetch")
+LENIENT = {"fraction": 0.25, "slack": 3.0}
+"""The margin rule of the default certificate before the cover (f = 0.25, hinge slack 3)."""
 
 
 @dataclass
@@ -102,8 +107,8 @@ def configs(seed: int, cover: dict | None = None) -> dict[str, OracleCertificate
     after = OracleCertificateConfig(seed=seed)
     if cover:
         after = dataclasses.replace(after, cover=dataclasses.replace(after.cover, **cover))
-    return {"before": OracleCertificateConfig(seed=seed, cover=None, training={}),
-            "cover only": dataclasses.replace(after, training={}),
+    return {"before": OracleCertificateConfig(seed=seed, cover=None, training=LENIENT),
+            "cover only": dataclasses.replace(after, training=LENIENT),
             "sound only": dataclasses.replace(after, cover=None),
             "after": after}
 
@@ -129,9 +134,10 @@ def rollouts(model, episodes: int, notify=print) -> list[Rollouts]:
 
 
 def measure(cert, ts: TrajectorySet, unsafe) -> Measure:
-    """Per-trajectory verdicts of one set: certified = no violation of conditions 2/3 (absorbing check on)."""
+    """Per-trajectory verdicts of one set (``CheckResult.certified``: complete, no violation of conditions 1-3,
+    reach-avoid and the absorbing check on)."""
     r = check(cert, ts, cert.family, unsafe=unsafe)
-    bad = r.trajectory_violations > 0
+    bad = ~np.asarray(r.certified, bool)
     solved = np.asarray(ts.solved, bool)
     return Measure(solved=int(solved.sum()), failed=int((~solved).sum()), false_alarms=int((bad & solved).sum()),
                    failed_silent=int((~bad & ~solved).sum()), violations=r.n_violations, checks=r.n_checks)

@@ -124,7 +124,8 @@ def test_oracle_certificate_trains_on_a_small_cover_with_zero_training_violation
     assert again.cached and again.path == bundle.path
     # the cover is part of the cache key
     assert OracleCertificateConfig(cover=None).key(parking) != OracleCertificateConfig().key(parking)
-    assert cfg.key(parking) != OracleCertificateConfig(episodes=1, cover=SMALL, training={}).key(parking)
+    lenient = OracleCertificateConfig(episodes=1, cover=SMALL, training={"fraction": 0.25})
+    assert cfg.key(parking) != lenient.key(parking)
 
 
 def test_relative_starts_of_fetch_are_the_test_goals_mirrored_into_training_tasks():
