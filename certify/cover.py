@@ -91,13 +91,14 @@ seeded ``certify.tasks.start_states`` every rollout uses):
    trained, the cover plans it violates are dropped (never the nominal ones), and it
    is retrained, up to ``CoverConfig.refit`` rounds.
 
-Measured (``python -m benchmarks.false_alarms``; the report of issue 11 item 3 has the
-tables): the cover is what makes the sound rule trainable on Reacher (CasADi's nominal
-plans use 77-92 % of the horizon: 19-28 training violations without the cover, 0 with
-it) and what removes Fetch's false alarms on other paths; on Car-Parking, whose test
-tasks need a steeper V in relative coordinates than the training tasks (D_i / N_i grows
-from 0.15 to 0.19 over tasks 0..19) and leave the sound rule about 10 % headroom, it
-did not help and made the oracle's own test trajectories fail more often.
+Measured (``python -m benchmarks.false_alarms``, 3 seeds; the report of issue 11 item 3
+has the tables): with the sound rule, the cover takes the oracle's own test false alarms
+from 47 % to 0 % of its trajectories on Reacher and from 33 % to 0 % on Fetch, and
+Fetch's greedy baseline from 43 % to 17 %; on Car-Parking, whose test tasks need a
+steeper V in relative coordinates than the training tasks (D_i / N_i grows from 0.15 to
+0.19 over tasks 0..19) and leave the sound rule about 10 % headroom, it did not help
+(oracle 10 % -> 32 %, strongly seed-dependent). No environment meets the issue's goal
+of <= 5 % false alarms for every solving agent.
 
 Episode numbers: the nominal starts keep their episodes 0..E-1 (as ``plan_oracle``
 numbers them); cover trajectories of task i get episodes in a block of their own
