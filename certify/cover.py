@@ -80,6 +80,25 @@ seeded ``certify.tasks.start_states`` every rollout uses):
    k matters as much: on Car-Parking, filtering on l alone kept plans from perturbed
    and random states whose k + l exceeded the bound, and their conflicts with the
    nominal data gave 12 training violations and 30 % oracle test violations.
+   Off-path starts are planned under the task with its horizon cut to that room
+   (``max_feasible_length`` - k + 1 steps), so planners search only for plans the
+   filter can keep; a start left no room is dropped unplanned.
+
+5. conflicts the filter cannot see (``train_on_cover``): two feasible plans from
+   nearby states can still demand incompatible V (on Car-Parking, a random walk from
+   the last nominal states that leaves the car just outside the spot, misaligned and
+   12 steps from it, where the nominal data has V at its floor). The certificate is
+   trained, the cover plans it violates are dropped (never the nominal ones), and it
+   is retrained, up to ``CoverConfig.refit`` rounds.
+
+Measured (``python -m benchmarks.false_alarms``, 3 seeds; the report of issue 11 item 3
+has the tables): with the sound rule, the cover takes the oracle's own test false alarms
+from 47 % to 0 % of its trajectories on Reacher and from 33 % to 0 % on Fetch, and
+Fetch's greedy baseline from 43 % to 17 %; on Car-Parking, whose test tasks need a
+steeper V in relative coordinates than the training tasks (D_i / N_i grows from 0.15 to
+0.19 over tasks 0..19) and leave the sound rule about 10 % headroom, it did not help
+(oracle 10 % -> 32 %, strongly seed-dependent). No environment meets the issue's goal
+of <= 5 % false alarms for every solving agent.
 
 Episode numbers: the nominal starts keep their episodes 0..E-1 (as ``plan_oracle``
 numbers them); cover trajectories of task i get episodes in a block of their own
@@ -162,7 +181,7 @@ class CoverConfig:
     relative_margin: float = 0.05
     shorten: int = 0
     shorten_ratio: float = 0.85
-    refit: int = 2
+    refit: int = 5
     planner_settings: dict = field(default_factory=lambda: {"ompl": {"time_limit": 2.0}})
 
     def __post_init__(self) -> None:
@@ -546,7 +565,7 @@ class CoverFit:
 
 
 def train_on_cover(cover: TrajectorySet, family: TaskFamily, network: str = "mlp", param: str = "structured",
-                   seed: int = 0, refit: int = 2, **training) -> CoverFit:
+                   seed: int = 0, refit: int = 5, **training) -> CoverFit:
     """Train a certificate on a cover; refit without the cover plans it violates (``refit`` rounds).
 
     The feasibility filter sees one plan at a time; two feasible plans can still conflict (nearby

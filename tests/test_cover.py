@@ -124,7 +124,8 @@ def test_oracle_certificate_trains_on_a_small_cover_with_zero_training_violation
     assert again.cached and again.path == bundle.path
     # the cover is part of the cache key
     assert OracleCertificateConfig(cover=None).key(parking) != OracleCertificateConfig().key(parking)
-    assert cfg.key(parking) != OracleCertificateConfig(episodes=1, cover=SMALL, training={}).key(parking)
+    lenient = OracleCertificateConfig(episodes=1, cover=SMALL, training={"fraction": 0.25})
+    assert cfg.key(parking) != lenient.key(parking)
 
 
 def test_relative_starts_of_fetch_are_the_test_goals_mirrored_into_training_tasks():
@@ -159,7 +160,7 @@ def test_the_default_cover_of_every_env_solves_and_is_feasible(env):
     rule = sound_training()
     ts = oracle_cover(model, CoverConfig(), episodes=4, seed=0, fraction=rule["fraction"], slack=rule["slack"])
     assert len(ts) > 4 * family.n_train
-    for traj in ts:
+    for traj, k in zip(ts, ts.meta["cover"]["elapsed"], strict=True):
         assert traj.solved and traj.goal_mask[-1]
-        assert feasible(checked_transitions(traj), family.task(traj.task_index).horizon, rule["fraction"],
+        assert feasible(k + checked_transitions(traj), family.task(traj.task_index).horizon, rule["fraction"],
                         rule["slack"])
