@@ -208,9 +208,9 @@ def goals(records: list[dict]) -> list[dict]:
 
 
 def plot(groups: dict[str, list[dict]], stem: Path) -> list[Path]:
-    from certify.plots import FORMATS, _pyplot, _save
+    from certify.plots import FORMATS, pyplot, save_figure
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(2, len(groups), figsize=(4 * len(groups), 6), squeeze=False)
     for col, (name, records) in enumerate(groups.items()):
         ax_s, ax_v = axes[0, col], axes[1, col]
@@ -229,7 +229,7 @@ def plot(groups: dict[str, list[dict]], stem: Path) -> list[Path]:
     fig.suptitle("certify repair: one line per seed", fontsize=10)
     fig.tight_layout()
     try:
-        return _save(fig, stem, FORMATS)
+        return save_figure(fig, stem, FORMATS)
     finally:
         plt.close(fig)
 

@@ -793,21 +793,6 @@ def write_parquet(path: Path, records: Sequence[Record]) -> Path:
     return path
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, stem: Path) -> list[Path]:
-    from certify.plots import _save as save
-
-    return save(fig, stem, ("png", "svg"))
-
-
 def _err(est: dict) -> tuple[float, float]:
     """Asymmetric error bar lengths of an estimate (0 where it has no interval)."""
     v, lo, hi = est.get("value"), est.get("low"), est.get("high")
@@ -818,7 +803,9 @@ def _err(est: dict) -> tuple[float, float]:
 
 def figure_bars(rows: Sequence[dict], stem: Path, threshold: float, title: str) -> list[Path]:
     """Figure 2/3: mean test violation % per agent and certificate, 95 % intervals, passed/tasks and the star."""
-    plt = _pyplot()
+    from certify.plots import pyplot, save_figure
+
+    plt = pyplot()
     agents = list(dict.fromkeys(r["agent"] for r in rows))
     certs = list(dict.fromkeys(f"{r['source']}-{r['kind']}" for r in rows))
     width = 0.8 / max(len(certs), 1)
@@ -851,14 +838,16 @@ def figure_bars(rows: Sequence[dict], stem: Path, threshold: float, title: str) 
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
-    files = _save(fig, stem)
+    files = save_figure(fig, stem)
     plt.close(fig)
     return files
 
 
 def figure_rq1(rows: Sequence[dict], stem: Path, corr: dict, title: str) -> list[Path]:
     """RQ1: each agent's mean test violation % against its mean test success (95 % intervals both ways)."""
-    plt = _pyplot()
+    from certify.plots import pyplot, save_figure
+
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8.0 if len(rows) > 6 else 5.5, 4.2))
     for r in rows:
         x, y = r["test_violation_pct"]["value"], r["test_success"]["value"]
@@ -879,7 +868,7 @@ def figure_rq1(rows: Sequence[dict], stem: Path, corr: dict, title: str) -> list
     if ax.get_legend_handles_labels()[0]:  # beside the axes: the points must stay visible
         ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     fig.tight_layout()
-    files = _save(fig, stem)
+    files = save_figure(fig, stem)
     plt.close(fig)
     return files
 

@@ -124,26 +124,17 @@ from certify.trajectories import Trajectory, TrajectorySet
 
 
 def sound_fraction() -> float:
-    """The margin fraction f of the sound rule: 1.0, or 1 - DELTA where ``MarginRule`` still requires f < 1.
+    """The margin fraction f of the sound rule (``certify.conditions.MARGIN_PRESETS["sound"]``, f = 1)."""
+    from certify.conditions import MARGIN_PRESETS
 
-    Sound means: N_i violation-free steps outside G_i are impossible, because V would fall by
-    more than its range. V lies in (DELTA, 1 - DELTA), a range narrower than 1 - 2 DELTA, so
-    every f > 1 - 2 DELTA is sound; 1 - DELTA is, and it is accepted by the rule before
-    ``certify.conditions`` admits f = 1.
-    """
-    from certify.certificates.models import DELTA
-    from certify.conditions import MarginRule
-
-    try:
-        MarginRule(1.0)
-        return 1.0
-    except ValueError:
-        return 1.0 - DELTA
+    return MARGIN_PRESETS["sound"]
 
 
 def sound_training() -> dict:
     """Training settings of the sound rule: f = ``sound_fraction()``, hinge slack 0.25 (research.md section 5)."""
-    return {"fraction": sound_fraction(), "slack": 0.25}
+    from certify.conditions import default_slack
+
+    return {"fraction": sound_fraction(), "slack": default_slack(sound_fraction())}
 
 
 @dataclass(frozen=True)

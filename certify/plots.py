@@ -27,7 +27,8 @@ LOG_SPAN = 5.0
 """``plot_certificate_values`` uses a log value axis when max/min of the (all positive) values exceeds this."""
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (no display needed); every figure of certify is drawn with it."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -36,7 +37,8 @@ def _pyplot():
     return plt
 
 
-def _save(fig, stem: str | os.PathLike, formats: Sequence[str]) -> list[Path]:
+def save_figure(fig, stem: str | os.PathLike, formats: Sequence[str] = ("png", "svg")) -> list[Path]:
+    """Write ``fig`` as ``stem.FMT`` for each format, each atomically; returns the paths."""
     from certify.files import atomic_path
 
     out = []
@@ -59,7 +61,7 @@ def plot_certificate_values(result, stem: str | os.PathLike, per_task: int = 1, 
         log_scale: log y axis (default: when all values are positive and max/min exceeds ``LOG_SPAN``).
     Returns the files written.
     """
-    plt = _pyplot()
+    plt = pyplot()
     ts = result.ts
     keep = np.flatnonzero(result.episode < per_task)
     keep = keep[np.lexsort((result.episode[keep], ts.task_index[keep]))]
@@ -106,7 +108,7 @@ def plot_certificate_values(result, stem: str | os.PathLike, per_task: int = 1, 
     ax.set_ylabel("certificate value C(s, i)" + (" (log scale)" if log_scale else ""))
     ax.set_title(title or _values_title(result))
     ax.legend(loc="best", fontsize=8)
-    files = _save(fig, stem, formats)
+    files = save_figure(fig, stem, formats)
     plt.close(fig)
     return files
 
@@ -124,7 +126,7 @@ def _values_title(result) -> str:
 def plot_training_loss(losses: Sequence[Sequence[float]], stem: str | os.PathLike, title: str | None = None,
                        log_scale: bool = True, formats: Sequence[str] = FORMATS) -> list[Path]:
     """Loss per epoch over repeated trainings: mean line, min-max band (shorter runs padded with their last loss)."""
-    plt = _pyplot()
+    plt = pyplot()
     runs = [np.asarray(run, dtype=float) for run in losses if len(run)]
     fig, ax = plt.subplots(figsize=(5, 4))
     if runs:
@@ -145,6 +147,6 @@ def plot_training_loss(losses: Sequence[Sequence[float]], stem: str | os.PathLik
     ax.set_ylabel("training loss")
     ax.set_title(title or "certificate training loss")
     ax.legend(fontsize=8)
-    files = _save(fig, stem, formats)
+    files = save_figure(fig, stem, formats)
     plt.close(fig)
     return files

@@ -591,9 +591,9 @@ def _report(notify: Notify | None, rec: RoundRecord, on_round: Callable[[RoundRe
 
 def plot_rounds(rounds: Sequence[RoundRecord], stem: str | os.PathLike, title: str = "repair") -> list[Path]:
     """Two panels over rounds: share of trajectories solved and violation %, for train, test and held-out tasks."""
-    from certify.plots import FORMATS, _pyplot, _save
+    from certify.plots import FORMATS, pyplot, save_figure
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax_s, ax_v) = plt.subplots(1, 2, figsize=(9, 3.4))
     x = [r.round for r in rounds]
     for name, color in (("train", "tab:blue"), ("test", "tab:green"), ("holdout", "tab:orange")):
@@ -608,6 +608,6 @@ def plot_rounds(rounds: Sequence[RoundRecord], stem: str | os.PathLike, title: s
     ax_s.legend(loc="lower right", fontsize=8)
     fig.suptitle(title, fontsize=10)
     try:
-        return _save(fig, stem, FORMATS)
+        return save_figure(fig, stem, FORMATS)
     finally:
         plt.close(fig)
