@@ -132,3 +132,43 @@ def test_agents_command_lists_the_shipped_agents(capsys):
     assert main(["agents", "--env", "fetch", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert rows and {r["env"] for r in rows} == {"fetch"} and all(r["reproduce"] for r in rows)
+
+
+def test_training_margin_makes_near_obstacle_states_violations():
+    """PPOConfig.margin: a state within the margin of a stack ends the training episode as a collision."""
+    from certify.agents.vec_env import TaskFamilyVecEnv
+    from certify.errors import InvalidValueError
+
+    reacher = certify.make_model("reacher")
+    plain = TaskFamilyVecEnv(reacher, [0], n_envs=1, seed=0)
+    strict = TaskFamilyVecEnv(reacher, [0], n_envs=1, seed=0, margin=0.05)
+    for env in (plain, strict):
+        env.reset()
+    start = plain.states[0]
+    assert 0.0 < reacher.clearance(start[None])[0] < 0.05  # task 0 starts a few cm above the source stack
+    _, r_plain, done_plain, _ = plain.step(np.zeros((1, 2)))
+    _, r_strict, done_strict, info = strict.step(np.zeros((1, 2)))
+    assert not done_plain[0] and done_strict[0] and not info[0]["is_success"] and r_strict[0] < r_plain[0] - 9
+    assert get_variant("reacher", "ppo", "relative-margin").config.margin == 0.02
+    with pytest.raises(InvalidValueError, match="clearance"):
+        TaskFamilyVecEnv(certify.make_model("parking"), [0], n_envs=1, margin=0.02)
+
+
+def test_shipped_reacher_margin_agent_loads_safely_and_solves_the_highest_stacks():
+    """reacher_ppo_relative_margin (the Reacher agent that solves every test task): safe load, task 9, plain SB3."""
+    from stable_baselines3 import PPO
+
+    from certify.agents.shipped import resolve
+
+    reacher = certify.make_model("reacher")
+    path = resolve("shipped:reacher_ppo_relative_margin")
+    agent = load_agent("shipped:reacher_ppo_relative_margin", reacher)
+    info = agent.describe()
+    assert info["algorithm"] == "PPO" and not info["trusted"] and agent.policy.observes_task
+    assert info["training"]["variant"] == "relative-margin" and info["training"]["config"]["margin"] == 0.02
+    ts = agent.rollout(reacher, [9], episodes=2, seed=1)
+    assert ts.solved.all()
+    obs = reacher.observe(ts.states[:5])
+    rel = reacher.family().relative(ts.states[:5], 9).astype(np.float32)
+    np.testing.assert_allclose(agent.policy(obs, np.zeros(5), tasks=np.full(5, 9)),
+                               PPO.load(path, device="cpu").predict(rel, deterministic=True)[0], rtol=1e-5)

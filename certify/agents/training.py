@@ -9,7 +9,8 @@ flowing from ``seed``:
 
 - ``ppo``: SB3 PPO (ReLU 256x256, separate policy and value nets; ``PPOConfig``) on
   batched episodes (``certify.agents.vec_env.TaskFamilyVecEnv``, each episode on a
-  training task drawn at random);
+  training task drawn at random; ``PPOConfig.margin`` > 0 makes a state that close to
+  an obstacle a violation during training, Reacher's ``relative-margin``);
 - ``ars``: sb3-contrib ARS (Augmented Random Search, a linear policy unless
   ``ARSConfig.net_arch``), each candidate scored by ``evaluate_policy`` on
   ``ARSConfig.eval_tasks`` episodes. The paper names ARS variants without defining
@@ -85,6 +86,9 @@ class PPOConfig:
     ent_coef: float = 0.0
     net_arch: tuple[int, ...] = (256, 256)
     activation: str = "relu"
+    margin: float = 0.0
+    """Training only (not SB3's): a state closer than ``margin`` [m] to an obstacle counts as a violation in the
+    training env (``TaskFamilyVecEnv(margin=...)``; models with a ``clearance``: Reacher). 0: the env's own rule."""
 
 
 @dataclass(frozen=True)
@@ -223,6 +227,10 @@ VARIANTS: dict[tuple[str, str, str], Variant] = {
     ("reacher", "ppo", "relative"): Variant("PPO on task-relative coordinates (generalizes by design, if the "
                                             "relative path stays clear of the stacks)", relative_observation,
                                             timesteps=200_000),
+    ("reacher", "ppo", "relative-margin"): Variant(
+        "PPO on task-relative coordinates, trained with a 2 cm safety margin (a link closer than 2 cm to a stack or "
+        "the floor ends a training episode as a collision)", relative_observation, PPOConfig(margin=0.02),
+        timesteps=200_000),
     ("reacher", "ars", "aggregate"): Variant("ARS + reward aggregation, linear policy on the scaled observation",
                                              scaled_observation, _AGGREGATE, 100_000),
     ("fetch", "sac", "her"): Variant("stock SB3 SAC + HER, MultiInputPolicy on FetchReach-v4's Dict spaces",
@@ -349,7 +357,8 @@ def _make_algorithm(model: EnvModel, algo: str, spec: Variant, transform: Observ
 
         if model.needs_simulator:
             raise UnknownNameError(f"PPO variants train on the batched dynamics; {model.name} needs its simulator")
-        env = TaskFamilyVecEnv(model, family.train_indices, n_envs=cfg.n_envs, seed=seed, transform=transform)
+        env = TaskFamilyVecEnv(model, family.train_indices, n_envs=cfg.n_envs, seed=seed, transform=transform,
+                               margin=cfg.margin)
         activation = getattr(torch.nn, ACTIVATIONS[cfg.activation])
         policy_kwargs = {"net_arch": list(cfg.net_arch), "activation_fn": activation}
         return PPO("MlpPolicy", env, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,

@@ -7,7 +7,10 @@ env steps one state at a time). Each episode draws its task uniformly from
 one seeded generator; it ends like the gymnasium env's (terminated on goal entry
 or violation, truncated at the task's horizon) and resets automatically, with
 SB3's ``terminal_observation`` / ``TimeLimit.truncated`` conventions. Rewards are
-the model's ``reward`` (what the gymnasium env pays). An ``ObservationTransform``
+the model's ``reward`` (what the gymnasium env pays). With ``margin`` > 0 (training only,
+models with a ``clearance``: Reacher), a state whose clearance to the obstacles is below
+``margin`` counts as a violation: the episode ends with the violation's penalty, so the
+agent learns to keep that distance. An ``ObservationTransform``
 (see ``certify.agents.observations``), given the elapsed step count and the task
 index, is applied to every observation the agent sees.
 """
@@ -23,6 +26,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from certify.agents.observations import ObservationTransform
 from certify.envs.base import EnvModel
+from certify.errors import InvalidValueError
 
 
 class TaskFamilyVecEnv(VecEnv):
@@ -31,7 +35,11 @@ class TaskFamilyVecEnv(VecEnv):
     render_mode = None
 
     def __init__(self, model: EnvModel, task_indices: Sequence[int], n_envs: int, seed: int = 0,
-                 transform: ObservationTransform | None = None):
+                 transform: ObservationTransform | None = None, margin: float = 0.0):
+        if margin < 0 or (margin > 0 and not hasattr(model, "clearance")):
+            raise InvalidValueError(f"a training margin ({margin}) must be >= 0 and needs a model with a clearance; "
+                             f"{model.name} has {'one' if hasattr(model, 'clearance') else 'none'}")
+        self.margin = float(margin)
         self.model = model
         self.family = model.family()
         self.task_indices = np.asarray(list(task_indices), dtype=np.int64)
@@ -89,6 +97,8 @@ class TaskFamilyVecEnv(VecEnv):
         s0 = self.states
         s1 = self.model.step(s0, a)
         violated = self.model.violates(s1)
+        if self.margin > 0:
+            violated = violated | (self.model.clearance(s1) < self.margin)
         success = self._in_goal(s1) & ~violated
         reward = self.model.reward(s0, s1, success, violated)
         self.states = s1

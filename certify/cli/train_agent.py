@@ -14,8 +14,8 @@ def train_agent_command(
     algo: str = typer.Option("ppo", "--algo", help="training algorithm: ppo, ars or sac"),
     variant: str = typer.Option(..., "--variant", help="agent design (certify.agents.training.VARIANTS), e.g. "
                                                        "parking: ppo clip-x|time|relative, ars linear|aggregate|goal; "
-                                                       "reacher: ppo raw|relative, ars aggregate; fetch: sac her, "
-                                                       "ars goal|linear"),
+                                                       "reacher: ppo raw|relative|relative-margin, ars aggregate; "
+                                                       "fetch: sac her, ars goal|linear"),
     seed: int = typer.Option(0, "--seed", min=0, help="seeds the learner and the environment's task and start draws"),
     timesteps: int | None = typer.Option(None, "--timesteps", min=1,
                                          help="environment steps to train for (default: the variant's budget)"),
