@@ -32,6 +32,15 @@ class ArrayNamespace:
     """Split the last axis (numpy, torch) or the rows of a column vector (casadi)."""
     stack: Callable[[Sequence[Any]], Any]
     """Inverse of ``unstack``."""
+    minimum: Callable[[Any, Any], Any] | None = None
+    """Elementwise minimum of two arrays (or numbers); what constraint margins (``EnvModel.constraint_margin``)
+    combine obstacles with. None in a namespace that only runs dynamics (the affine forms)."""
+    maximum: Callable[[Any, Any], Any] | None = None
+    where_positive: Callable[[Any, Any, Any], Any] | None = None
+    """``where_positive(g, a, b)``: a where g > 0, else b (elementwise); over boxes, both where the sign of g is
+    not known."""
+    rint: Callable[[Any], Any] | None = None
+    """Round to the nearest integer (Reacher's stack configuration n)."""
 
 
 def _numpy() -> ArrayNamespace:
@@ -48,6 +57,10 @@ def _numpy() -> ArrayNamespace:
         clip=np.clip,
         unstack=lambda a: [a[..., k] for k in range(np.shape(a)[-1])],
         stack=lambda parts: np.stack(parts, axis=-1),
+        minimum=np.minimum,
+        maximum=np.maximum,
+        where_positive=lambda g, a, b: np.where(np.asarray(g) > 0, a, b),
+        rint=np.rint,
     )
 
 
@@ -65,6 +78,10 @@ def _casadi() -> ArrayNamespace:
         clip=lambda a, lo, hi: ca.fmin(ca.fmax(a, lo), hi),
         unstack=lambda a: [a[k] for k in range(a.shape[0])],
         stack=lambda parts: ca.vertcat(*parts),
+        minimum=ca.fmin,
+        maximum=ca.fmax,
+        where_positive=lambda g, a, b: ca.if_else(g > 0, a, b),
+        rint=lambda a: ca.floor(a + 0.5),
     )
 
 
@@ -82,7 +99,18 @@ def _torch() -> ArrayNamespace:
         clip=torch.clamp,
         unstack=lambda a: list(torch.unbind(a, dim=-1)),
         stack=lambda parts: torch.stack(list(parts), dim=-1),
+        minimum=lambda a, b: torch.minimum(*_tensors(torch, a, b)),
+        maximum=lambda a, b: torch.maximum(*_tensors(torch, a, b)),
+        where_positive=lambda g, a, b: torch.where(torch.as_tensor(g) > 0, *_tensors(torch, a, b)),
+        rint=torch.round,
     )
+
+
+def _tensors(torch, *xs):
+    """Numbers and tensors as tensors of the first tensor's dtype (torch.minimum and where take tensors only)."""
+    like = next((x for x in xs if isinstance(x, torch.Tensor) and x.dtype != torch.bool), None)
+    dtype = torch.float64 if like is None else like.dtype
+    return [x if isinstance(x, torch.Tensor) else torch.as_tensor(x, dtype=dtype) for x in xs]
 
 
 def _python() -> ArrayNamespace:
@@ -100,6 +128,10 @@ def _python() -> ArrayNamespace:
         clip=lambda a, lo, hi: min(max(a, lo), hi),
         unstack=list,
         stack=list,
+        minimum=min,
+        maximum=max,
+        where_positive=lambda g, a, b: a if g > 0 else b,
+        rint=lambda a: float(round(a)),
     )
 
 

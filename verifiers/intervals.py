@@ -2,8 +2,10 @@
 
 An ``Interval`` is a pair of tensors ``lo <= hi`` (any shape; batched boxes have
 shape (B, d)). Sums, differences, products, quotients and the namespace's
-functions (sin, cos, tan, arctan, sqrt, abs, clip) return intervals that contain
-the function's value at every point of the operands' intervals: every result is
+functions (sin, cos, tan, arctan, sqrt, abs, clip, minimum, maximum, where_positive, rint) return
+intervals that contain
+the function's value at every point of the operands' intervals (for ``where_positive(g, a, b)``: the
+hull of a and b where the sign of g is not known): every result is
 rounded outward (``torch.nextafter`` after each arithmetic operation, a few ulps
 for library functions), and sin/cos/tan are bounded on arbitrary-width intervals
 (the extremes inside the interval are found from the periods, poles of tan give
@@ -12,7 +14,9 @@ an unbounded result). Interval arithmetic ignores correlations between operands
 
 With ``interval_namespace()`` (passed as ``xp``; ``certify.arrays`` does not know it) an environment's one
 dynamics definition ``step(state, action, xp)`` maps a box of states and a box of
-actions to a box containing every successor state.
+actions to a box containing every successor state, and its one constraint margin
+``constraint_margin(state, xp)`` maps a box of states to an interval containing every margin
+(``verifiers.unsafe_sets``).
 """
 
 from __future__ import annotations
@@ -236,6 +240,34 @@ def clip(x: Any, low: Any, high: Any) -> Interval:
     return Interval(lo, hi)
 
 
+def minimum(a: Any, b: Any) -> Interval:
+    """min is monotone in both arguments: the minimum of the endpoints (exact, no rounding)."""
+    a, b = as_interval(a), as_interval(b)
+    return Interval(torch.minimum(*torch.broadcast_tensors(a.lo, b.lo)),
+                    torch.minimum(*torch.broadcast_tensors(a.hi, b.hi)))
+
+
+def maximum(a: Any, b: Any) -> Interval:
+    a, b = as_interval(a), as_interval(b)
+    return Interval(torch.maximum(*torch.broadcast_tensors(a.lo, b.lo)),
+                    torch.maximum(*torch.broadcast_tensors(a.hi, b.hi)))
+
+
+def where_positive(g: Any, a: Any, b: Any) -> Interval:
+    """a where g > 0 for certain (g.lo > 0), b where g <= 0 for certain (g.hi <= 0), else the hull of both."""
+    g, a, b = as_interval(g), as_interval(a), as_interval(b)
+    pos, nonpos = g.lo > 0, g.hi <= 0
+    lo = torch.where(pos, a.lo, torch.where(nonpos, b.lo, torch.minimum(a.lo, b.lo)))
+    hi = torch.where(pos, a.hi, torch.where(nonpos, b.hi, torch.maximum(a.hi, b.hi)))
+    return Interval(lo, hi)
+
+
+def rint(x: Any) -> Interval:
+    """Rounding is monotone: round the endpoints (exact)."""
+    x = as_interval(x)
+    return Interval(torch.round(x.lo), torch.round(x.hi))
+
+
 def unstack(x: Any) -> list[Interval]:
     x = as_interval(x)
     return [Interval(x.lo[..., k], x.hi[..., k]) for k in range(x.shape[-1])]
@@ -251,7 +283,8 @@ def stack(parts: Sequence[Any]) -> Interval:
 def interval_namespace() -> ArrayNamespace:
     """The "interval" ``ArrayNamespace``: a dynamics function maps boxes to boxes containing every image."""
     return ArrayNamespace(name="interval", sin=sin, cos=cos, tan=tan, arctan=arctan, sqrt=sqrt, abs=abs_,
-                          clip=clip, unstack=unstack, stack=stack)
+                          clip=clip, unstack=unstack, stack=stack, minimum=minimum, maximum=maximum,
+                          where_positive=where_positive, rint=rint)
 
 
 def successor_box(step, states: Interval, actions: Any) -> Interval:

@@ -51,6 +51,7 @@ class EnvModel(ABC):
         needs_simulator: ``step`` only approximates the simulator (Fetch's lagging gripper): agents are rolled
             out and plans replayed through ``gymnasium.make(env_id)``, never through ``step``.
         position_dims: the leading state coordinates that are a position (how far an executed plan strays).
+        unsafe_at_zero: whether ``constraint_margin`` = 0 is unsafe (True) or safe (False).
         joint_space: the state holds the arm's joint angles at 2:4 and the model provides ``from_joints``,
             ``inverse_kinematics``, ``clearance`` and ``clearance_of`` (what ``planners.joint_space`` plans in).
     """
@@ -66,6 +67,8 @@ class EnvModel(ABC):
     needs_simulator: ClassVar[bool] = False
     position_dims: ClassVar[int] = 2
     joint_space: ClassVar[bool] = False
+    unsafe_at_zero: ClassVar[bool] = True
+    """Whether a state whose ``constraint_margin`` is exactly 0 is unsafe (closed obstacles: touching collides)."""
 
     @abstractmethod
     def step(self, state: Any, action: Any, xp: ArrayNamespace = NUMPY) -> Any:
@@ -74,6 +77,13 @@ class EnvModel(ABC):
     @abstractmethod
     def violates(self, states: np.ndarray) -> np.ndarray:
         """Whether each state breaks the task constraints (collision, leaving the workspace): bool (...,)."""
+
+    def constraint_margin(self, states: Any, xp: ArrayNamespace = NUMPY) -> Any:
+        """The constraint predicate as a signed margin h(s), written once over ``xp``: a state is unsafe iff
+        h(s) <= 0 (``unsafe_at_zero``) or h(s) < 0, and ``violates`` is that test on the numpy value. Over the
+        interval namespace (``verifiers.intervals``) it bounds h on boxes of states: ``verifiers.unsafe_sets``
+        turns the bounds into certainly safe / certainly unsafe / unknown."""
+        raise NotImplementedError(f"{type(self).__name__} has no constraint margin over array namespaces")
 
     @abstractmethod
     def observe(self, states: np.ndarray) -> np.ndarray:

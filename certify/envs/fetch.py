@@ -136,6 +136,11 @@ class FetchModel(EnvModel):
         dx, dy, dz = d * xp.clip(ax, -1.0, 1.0), d * xp.clip(ay, -1.0, 1.0), d * xp.clip(az, -1.0, 1.0)
         return xp.stack([x + dx, y + dy, z + dz, fr, fl, dx, dy, dz])
 
+    def constraint_margin(self, states, xp: ArrayNamespace = NUMPY):
+        """Fetch Reach has no constraints (the stock env has no workspace bound either): h = +inf everywhere."""
+        x = xp.unstack(states)[0]
+        return x * 0.0 + math.inf
+
     def violates(self, states: np.ndarray) -> np.ndarray:
         """Fetch Reach has no constraints: never."""
         return np.zeros(np.shape(states)[:-1], dtype=bool)

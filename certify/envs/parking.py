@@ -63,7 +63,7 @@ from gymnasium import spaces
 from certify.arrays import NUMPY, ArrayNamespace
 from certify.envs.base import EnvModel, FamilyParams
 from certify.envs.episode import TaskEpisode
-from certify.geometry import Rectangle, rectangle_corners, rectangles_overlap
+from certify.geometry import Rectangle, half_extent, rectangle_corners, rectangle_separation
 from certify.tasks import BoxRegion, TaskFamily, UniformBox, wrap_angle
 
 
@@ -111,7 +111,6 @@ class ParkingModel(EnvModel):
         self.dt = self.params.dt
         self.action_low = -np.ones(2)
         self.action_high = np.ones(2)
-        self._obstacle_corners = np.stack([ob.corners() for ob in self.obstacles()])  # (k, 4, 2), fixed
 
     # --- dynamics: written once, for numpy, casadi and torch -------------------------
     def step(self, state, action, xp: ArrayNamespace = NUMPY):
@@ -140,12 +139,24 @@ class ParkingModel(EnvModel):
         return rectangle_corners(states[..., 0], states[..., 1], states[..., 2],
                                  self.params.car_length, self.params.car_width)
 
+    def constraint_margin(self, states, xp: ArrayNamespace = NUMPY):
+        """h(s) = min(separating-axis gap to each parked car, car's lowest y - curb, road edge - highest y):
+        unsafe iff h <= 0 (touching collides), written once over ``xp`` (numpy, torch, intervals)."""
+        p = self.params
+        x, y, th, _ = xp.unstack(states)
+        c, s = xp.cos(th), xp.sin(th)
+        hl, hw = p.car_length / 2, p.car_width / 2
+        reach_y = half_extent(c, s, hl, hw, 0.0, 1.0, xp)  # half the car's extent along y
+        h = xp.minimum((y - reach_y) - p.curb_y, p.road_edge_y - (y + reach_y))
+        for ob in self.obstacles():
+            oc, os_ = float(np.cos(ob.theta)), float(np.sin(ob.theta))
+            gap = rectangle_separation(x, y, c, s, hl, hw, ob.x, ob.y, oc, os_, ob.length / 2, ob.width / 2, xp)
+            h = xp.minimum(h, gap)
+        return h
+
     def violates(self, states: np.ndarray) -> np.ndarray:
-        corners = self.car_corners(states)
-        hit = rectangles_overlap(corners[..., None, :, :], self._obstacle_corners).any(-1)
-        y = corners[..., 1]
-        off_road = (y.min(-1) <= self.params.curb_y) | (y.max(-1) >= self.params.road_edge_y)
-        return hit | off_road
+        """The car touches a parked car, the curb or the far road edge (``constraint_margin`` <= 0)."""
+        return np.asarray(self.constraint_margin(np.asarray(states, float)) <= 0)
 
     # --- observation and reward --------------------------------------------------------
     def observe(self, states: np.ndarray) -> np.ndarray:

@@ -164,43 +164,41 @@ def inverse_kinematics(p: ReacherParams, xy: np.ndarray, elbow: int = 1) -> np.n
     return np.stack([q1, q2], axis=-1)
 
 
-# --- exact planar collision of capsules with axis-aligned boxes --------------------------
-def _point_box_distance(px, py, x0, x1, y0, y1):
-    ex = np.maximum(np.maximum(x0 - px, px - x1), 0.0)
-    ey = np.maximum(np.maximum(y0 - py, py - y1), 0.0)
-    return np.hypot(ex, ey)
+# --- exact planar collision of capsules with axis-aligned boxes, over an array namespace ------
+def _point_box_distance(px, py, x0, x1, y0, y1, xp: ArrayNamespace = NUMPY):
+    ex = xp.maximum(xp.maximum(x0 - px, px - x1), 0.0)
+    ey = xp.maximum(xp.maximum(y0 - py, py - y1), 0.0)
+    return xp.sqrt(ex * ex + ey * ey)
 
 
-def _point_segment_distance(px, py, ax, ay, bx, by):
+def _point_segment_distance(px, py, ax, ay, bx, by, xp: ArrayNamespace = NUMPY):
     dx, dy = bx - ax, by - ay
     den = dx * dx + dy * dy
-    t = np.clip(((px - ax) * dx + (py - ay) * dy) / np.where(den > 0, den, 1.0), 0.0, 1.0)
-    return np.hypot(px - (ax + t * dx), py - (ay + t * dy))
+    t = xp.clip(((px - ax) * dx + (py - ay) * dy) / xp.where_positive(den, den, 1.0), 0.0, 1.0)
+    ex, ey = px - (ax + t * dx), py - (ay + t * dy)
+    return xp.sqrt(ex * ex + ey * ey)
 
 
-def _segment_crosses_box(ax, ay, bx, by, x0, x1, y0, y1):
-    """Whether segment a-b meets the closed box (slab clipping, vectorized)."""
-    lo = np.zeros(np.broadcast(ax, x0).shape)
-    hi = np.ones_like(lo)
-    for a, d, b0, b1 in ((ax, bx - ax, x0, x1), (ay, by - ay, y0, y1)):
-        a, d = np.broadcast_to(a, lo.shape), np.broadcast_to(d, lo.shape)
-        b0, b1 = np.broadcast_to(b0, lo.shape), np.broadcast_to(b1, lo.shape)
-        flat = np.abs(d) < 1e-15
-        safe = np.where(flat, 1.0, d)
-        t0, t1 = (b0 - a) / safe, (b1 - a) / safe
-        tmin, tmax = np.minimum(t0, t1), np.maximum(t0, t1)
-        inside = (a >= b0) & (a <= b1)
-        lo = np.where(flat, np.where(inside, lo, 2.0), np.maximum(lo, tmin))
-        hi = np.where(flat, np.where(inside, hi, -1.0), np.minimum(hi, tmax))
-    return lo <= hi
+def segment_box_gap(ax, ay, bx, by, x0, x1, y0, y1, xp: ArrayNamespace = NUMPY):
+    """The separating-axis gap of segment a-b and the closed box [x0, x1] x [y0, y1]: positive iff they are
+    disjoint (axes: x, y and the segment's normal, unnormalized; a point segment has only x and y)."""
+    gx = xp.maximum(x0 - xp.maximum(ax, bx), xp.minimum(ax, bx) - x1)
+    gy = xp.maximum(y0 - xp.maximum(ay, by), xp.minimum(ay, by) - y1)
+    nx, ny = ay - by, bx - ax
+    cx, cy, hx, hy = (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2
+    gn = xp.abs(nx * (ax - cx) + ny * (ay - cy)) - (xp.abs(nx) * hx + xp.abs(ny) * hy)
+    return xp.maximum(xp.maximum(gx, gy), gn)
 
 
-def segment_box_distance(ax, ay, bx, by, x0, x1, y0, y1) -> np.ndarray:
-    """Euclidean distance between segments a-b and axis-aligned boxes [x0, x1] x [y0, y1] (0 if they meet)."""
-    d = np.minimum(_point_box_distance(ax, ay, x0, x1, y0, y1), _point_box_distance(bx, by, x0, x1, y0, y1))
+def segment_box_distance(ax, ay, bx, by, x0, x1, y0, y1, xp: ArrayNamespace = NUMPY):
+    """Euclidean distance between segments a-b and axis-aligned boxes [x0, x1] x [y0, y1] (0 if they meet).
+
+    Apart from a crossing (``segment_box_gap`` <= 0) the closest points are an endpoint and the box, or a box
+    corner and the segment. Written over ``xp`` (numpy, torch, intervals)."""
+    d = xp.minimum(_point_box_distance(ax, ay, x0, x1, y0, y1, xp), _point_box_distance(bx, by, x0, x1, y0, y1, xp))
     for cx, cy in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
-        d = np.minimum(d, _point_segment_distance(cx, cy, ax, ay, bx, by))
-    return np.where(_segment_crosses_box(ax, ay, bx, by, x0, x1, y0, y1), 0.0, d)
+        d = xp.minimum(d, _point_segment_distance(cx, cy, ax, ay, bx, by, xp))
+    return xp.where_positive(segment_box_gap(ax, ay, bx, by, x0, x1, y0, y1, xp), d, 0.0)
 
 
 def _segment_box_distance_scalar(ax: float, ay: float, bx: float, by: float,
@@ -284,6 +282,9 @@ class ReacherModel(EnvModel):
     needs_simulator = False
     """``step`` is what MuJoCo does (position-driven joints): batched rollouts over it are exact."""
     joint_space = True
+    unsafe_at_zero = False
+    """Unsafe iff ``constraint_margin`` < 0: a link touching an obstacle is not yet in it (MuJoCo's contact
+    distance < 0)."""
 
     def __init__(self, params: ReacherParams | None = None, **kwargs: Any):
         self.params = params if params is not None else ReacherParams.from_kwargs(**kwargs)
@@ -327,22 +328,28 @@ class ReacherModel(EnvModel):
         tgt = np.stack([zeros + p.target_x - hw, zeros + p.target_x + hw, zeros, tgt_top], axis=-1)
         return src, tgt
 
+    def constraint_margin(self, states, xp: ArrayNamespace = NUMPY):
+        """Smallest distance between a link's surface and an obstacle (floor, stacks): unsafe iff < 0.
+
+        The stacks of configuration n (rounded, as ``stack_boxes``); written once over ``xp`` (numpy, torch,
+        intervals), ``clearance`` is its numpy value."""
+        p = self.params
+        _, _, q1, q2, n = xp.unstack(states)
+        ex, ey = elbow_position(p, q1, xp)
+        tx, ty = forward_kinematics(p, q1, q2, xp)
+        d = xp.minimum(ey, ty) - p.link_radius  # floor (the shoulder is above it)
+        k = xp.clip(xp.rint(n), 0.0, float(p.n_boxes))
+        hw = p.box_width / 2
+        for cx, top in ((p.source_x, xp.maximum(p.n_boxes - k - 1.0, 0.0) * p.box_height),
+                        (p.target_x, k * p.box_height)):
+            for ax, ay, bx, by in ((0.0, p.base_height, ex, ey), (ex, ey, tx, ty)):
+                dist = segment_box_distance(ax, ay, bx, by, cx - hw, cx + hw, 0.0, top, xp) - p.link_radius
+                d = xp.minimum(d, xp.where_positive(top, dist, math.inf))  # an empty stack is no obstacle
+        return d
+
     def clearance(self, states: np.ndarray) -> np.ndarray:
         """Smallest distance between a link's surface and an obstacle (floor, stacks): < 0 is a collision."""
-        p = self.params
-        s = np.asarray(states, float)
-        q1, q2 = s[..., 2], s[..., 3]
-        ex, ey = elbow_position(p, q1)
-        tx, ty = forward_kinematics(p, q1, q2)
-        bx, by = np.zeros_like(ex), np.full_like(ey, p.base_height)
-        d = np.minimum(ey, ty) - p.link_radius  # floor (the shoulder is above it)
-        for box in self.stack_boxes(s[..., 4]):
-            x0, x1, y0, y1 = (box[..., k] for k in range(4))
-            empty = y1 <= y0
-            for (ax, ay, cx, cy) in ((bx, by, ex, ey), (ex, ey, tx, ty)):
-                dist = segment_box_distance(ax, ay, cx, cy, x0, x1, y0, y1) - p.link_radius
-                d = np.minimum(d, np.where(empty, np.inf, dist))
-        return d
+        return np.asarray(self.constraint_margin(np.asarray(states, float)), dtype=np.float64)
 
     def clearance_of(self, q1: float, q2: float, n: float) -> float:
         """``clearance`` of one configuration, in plain floats (about 50 times faster for a single state)."""
