@@ -14,7 +14,7 @@ bounds); nothing here imports torch, planners or verifiers.
 - The structured certificate (``structured_value``): C = x_{i+1} + (x_i - x_{i+1}) V
   with the progress V in [DELTA, 1 - DELTA], and, in the reach-avoid form (the
   default), C = x_i, the top of task i's level range, on unsafe states (the
-  states that break the task's constraints, ``model.violates``). So
+  states that break the task's constraints, ``model.violates``; ``reach_avoid_lift``). So
   x_{i+1} < C(s, i) <= x_i everywhere, and strictly below x_i off the unsafe set
   (``structured_range``): condition 1 (C > x_{i+1} > 0) and condition 3
   (C(s, i) > x_{i+1} >= C(t, i+1), since x_{i+1} is task i+1's top level)
@@ -119,8 +119,14 @@ def structured_value(progress: Any, i: Any, unsafe: Any = None) -> Any:
     and in arithmetic only, so numpy, torch and bounds share it.
     """
     c = 1.0 / (2.0 + i) + level_gap(i) * progress
-    if unsafe is None:
-        return c
+    return c if unsafe is None else reach_avoid_lift(c, i, unsafe)
+
+
+def reach_avoid_lift(c: Any, i: Any, unsafe: Any) -> Any:
+    """The reach-avoid lift of values C of task i: x_i where ``unsafe`` (0/1 or bool) is set, C elsewhere.
+
+    ``m x_i + (1 - m) C``: exact for finite C and m in {0, 1}, and monotone in C for each m, so applied to a
+    lower and an upper bound of C (region verification) it gives bounds of the lifted value."""
     m = unsafe * 1.0
     return m * level(i) + (1.0 - m) * c
 

@@ -28,13 +28,29 @@ Conditions (each a function g that must be >= 0, or > 0, on the box):
 - condition 3, ``boundary``: over pairs (s, t) of a box of task i's last states
   and a box of task i+1's first states, g(s, t) = C(s, i) - C(t, i + 1) > 0.
 
-Reach-avoid (the empirical checker's default) is not modeled here yet: these
-proofs are about C as the network computes it, i.e. plain Definition 3.2. Under
-the reach-avoid lift (C = x_i on unsafe states) a proof of condition 2 on a box S
-carries over only where the successor box of S is certainly safe (else C(f(s))
-may be x_i, and the step a violation); boxes that can reach the unsafe set need
-an interval version of each environment's constraint predicate, which the models
-do not have yet.
+Reach-avoid (the empirical checker's default; ``reach_avoid=True``, what
+``verifiers.region_runs`` asks for unless told ``plain``). A structured certificate is
+C = x_i on unsafe states (``certify.conditions.reach_avoid_lift``), so entering the
+unsafe set is a condition-2 violation. The unsafe set over boxes is the environment's
+one constraint margin in interval arithmetic (``verifiers.unsafe_sets``: certainly
+safe, certainly unsafe, unknown):
+
+- condition 2, reach-avoid (``DecreaseCondition(reach_avoid=True)``): only safe
+  states s are constrained (a box of certainly unsafe states is vacuous: they are
+  the business of the "unsafe" property), and every transition into the unsafe set
+  is checked, from a goal state too. Where the successor box is certainly safe the
+  bound is the plain one (C(f(s)) is not lifted there); where it is not, the bound
+  is at most C(s) - x_i - eps_i < 0 (or -eps_i for a certificate without a top
+  level, the absorbing check), so the box is split, and the falsifier, steered by
+  the successor's margin, looks for a state whose successor is unsafe. A witness
+  is re-checked in float64 through the numpy step, ``model.violates`` and the real
+  (lifted) certificate: a transition into the unsafe set has margin
+  min(C(s) - C(f(s)) - eps_i, -eps_i);
+- "unsafe" (``unsafe_top``): g(s) = -|C(s, i) - x_i| >= 0 on the unsafe states of
+  the box, i.e. C is at the top level there. Bounded through the same machinery:
+  CROWN bounds of C over the box, then the lift with the mask at 1 (the unsafe
+  states are the only ones the property constrains, and the certificate's mask is
+  ``model.violates``, so the lift is exact on them); a box certainly safe is vacuous.
 
 Condition 2's lower bound over a box S is the better of two sound bounds:
 
@@ -58,7 +74,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from certify.conditions import boundary_margin, decrease_margin
+from certify.conditions import boundary_margin, decrease_margin, reach_avoid_lift
 from certify.errors import InvalidValueError
 from verifiers.affine_forms import AffineForm, affine_namespace, constant_forms, from_box
 from verifiers.bounds import (
@@ -71,6 +87,7 @@ from verifiers.bounds import (
 )
 from verifiers.intervals import Interval, successor_box
 from verifiers.regions import BoxProperty
+from verifiers.unsafe_sets import Safety, box_safety
 
 
 class BoundableCertificate(Protocol):
@@ -93,6 +110,11 @@ class LayeredCertificate:
     """C(s, i) through the real input map (float64 numpy), used by ``values``; default: the layers."""
     domain_check: Callable[[np.ndarray, np.ndarray, int], bool] | None = None
     """Whether the layers equal the real certificate on the box [low, high] of task i (None: everywhere)."""
+    lifted: Callable[[np.ndarray, int, np.ndarray], np.ndarray] | None = None
+    """C(s, i) of the real certificate in the reach-avoid view, given the unsafe mask of the states (float64);
+    default: ``values`` lifted with ``top``."""
+    top_for_task: Callable[[int], float | None] | None = None
+    """C on task i's unsafe states (x_i for a structured certificate), or None: no top level (default)."""
     _compiled: dict = field(default_factory=dict, repr=False)
 
     def valid_on(self, low: np.ndarray, high: np.ndarray, i: int) -> bool:
@@ -113,6 +135,18 @@ class LayeredCertificate:
     def torch_values(self, states: torch.Tensor, i: int) -> torch.Tensor:
         """C(s, i) in float64 torch (differentiable in the states): (n, d) -> (n,)."""
         return evaluate(self.ops(i), states)[..., 0]
+
+    def top(self, i: int) -> float | None:
+        """C on task i's unsafe states (the reach-avoid lift), or None where the certificate has no top level."""
+        return None if self.top_for_task is None else self.top_for_task(int(i))
+
+    def lifted_values(self, states: np.ndarray, i: int, unsafe: np.ndarray) -> np.ndarray:
+        """C(s, i) in the reach-avoid view (x_i on the states ``unsafe`` marks, where there is a top level)."""
+        unsafe = np.asarray(unsafe, dtype=bool).reshape(-1)
+        if self.lifted is not None:
+            return np.asarray(self.lifted(np.asarray(states, dtype=np.float64), int(i), unsafe), dtype=np.float64)
+        c = self.values(states, i)
+        return c if self.top(i) is None else np.where(unsafe, self.top(i), c)
 
     def values(self, states: np.ndarray, i: int) -> np.ndarray:
         """C(s, i) in float64 for numpy states (n, d) -> (n,): what witnesses are re-checked with."""
@@ -246,6 +280,8 @@ class DecreaseCondition:
     bounds: str = "crown"
     coupling: str = "affine"
     """"affine": also the coupled bound through affine forms (the better of the two is used); "interval": not."""
+    reach_avoid: bool = False
+    """The reach-avoid view (the module docstring): needs ``model.constraint_margin`` and ``model.violates``."""
 
     @property
     def eps(self) -> float:
@@ -255,12 +291,35 @@ class DecreaseCondition:
         return successor_box(self.model.step, Interval(low, high), self.policy.action_box(low, high))
 
     def lower_bound(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
-        """The better of the decoupled and (``coupling="affine"``) the coupled bound; see the module docstring."""
+        """The better of the decoupled and (``coupling="affine"``) the coupled bound; see the module docstring.
+        With ``reach_avoid``, at most C(s) - x_i - eps_i (or -eps_i) where the successor box is not certainly
+        safe."""
+        bound, nxt = self._plain_bound(low, high)
+        if not self.reach_avoid:
+            return bound
+        safe_next = self._next_safety(nxt) == int(Safety.SAFE)
+        c_lo = BOUND_METHODS[self.bounds](self.cert.ops(self.task), low, high)[0][:, 0]
+        top = self.cert.top(self.task)
+        into = torch.full_like(c_lo, -self.eps)
+        if top is not None:
+            into = torch.minimum(into, decrease_margin(c_lo, top, self.eps))
+        return torch.where(safe_next, bound, torch.minimum(bound, into))
+
+    def _next_safety(self, nxt: Interval) -> torch.Tensor:
+        finite = _finite(nxt)
+        lo = torch.where(finite[:, None], nxt.lo, torch.zeros_like(nxt.lo))
+        hi = torch.where(finite[:, None], nxt.hi, torch.zeros_like(nxt.hi))
+        return torch.where(finite, box_safety(self.model, lo, hi), torch.full_like(finite, int(Safety.UNKNOWN),
+                                                                                    dtype=torch.int64))
+
+    def _plain_bound(self, low: torch.Tensor, high: torch.Tensor) -> tuple[torch.Tensor, Interval]:
+        """The plain Definition 3.2 bound and the successor box it used (the interval one, intersected with the
+        affine forms' hull when coupled)."""
         ops = self.cert.ops(self.task)
         bound = BOUND_METHODS[self.bounds]
         interval_next = self.successor(low, high)
         if self.coupling != "affine":
-            return self._decoupled(bound(ops, low, high)[0][:, 0], interval_next, low, high)
+            return self._decoupled(bound(ops, low, high)[0][:, 0], interval_next, low, high), interval_next
         now, (c_now, _) = linear_bounds(ops, low, high)
         if self.bounds == "crown":  # the intersection with IBP, as crown_bounds does
             c_now = torch.maximum(c_now, BOUND_METHODS["ibp"](ops, low, high)[0])
@@ -277,7 +336,9 @@ class DecreaseCondition:
         coupled = self._coupled(now, then, forms, low, high)
         ok = finite & torch.isfinite(forms.gens).flatten(1).all(-1) & torch.isfinite(forms.err).all(-1)
         coupled = torch.where(ok, coupled, torch.full_like(coupled, -float("inf")))
-        return torch.where(finite, torch.fmax(decoupled, coupled), torch.full_like(decoupled, -float("inf")))
+        out = torch.where(finite, torch.fmax(decoupled, coupled), torch.full_like(decoupled, -float("inf")))
+        return out, Interval(torch.where(finite[:, None], box.lo, interval_next.lo),
+                             torch.where(finite[:, None], box.hi, interval_next.hi))
 
     def _affine_successor(self, low: torch.Tensor, high: torch.Tensor) -> AffineForm:
         return self.model.step(from_box(low, high), self.policy.action_forms(low, high), xp=affine_namespace())
@@ -321,29 +382,118 @@ class DecreaseCondition:
         return torch.where(finite, decrease_margin(c_lo, c_hi, self.eps), torch.full_like(c_lo, -float("inf")))
 
     def vacuous(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
-        if self.goal is None:
-            return torch.zeros(low.shape[0], dtype=torch.bool)
+        """Boxes where nothing needs proving: inside G_i or with the successor box inside G_i; with
+        ``reach_avoid`` only where the successor box is certainly safe, and every box of unsafe states."""
         nxt = self.successor(low, high)
-        return box_inside_goal(self.goal, low, high) | box_inside_goal(self.goal, nxt.lo, nxt.hi)
+        in_goal = torch.zeros(low.shape[0], dtype=torch.bool)
+        if self.goal is not None:
+            in_goal = box_inside_goal(self.goal, low, high) | box_inside_goal(self.goal, nxt.lo, nxt.hi)
+        if not self.reach_avoid:
+            return in_goal
+        unsafe_now = box_safety(self.model, low, high) == int(Safety.UNSAFE)
+        return unsafe_now | (in_goal & (self._next_safety(nxt) == int(Safety.SAFE)))
+
+    def _unsafe(self, margin: torch.Tensor) -> torch.Tensor:
+        return margin <= 0 if getattr(self.model, "unsafe_at_zero", True) else margin < 0
 
     def surrogate(self, states: torch.Tensor) -> torch.Tensor:
+        """g in torch (differentiable); with ``reach_avoid`` the lifted margin, also at most the successor's
+        constraint margin (steering the falsifier to the unsafe set), and large at unsafe states (vacuous)."""
         a = self.policy.torch_actions(states)
-        nxt = self.model.step(states, a, xp=_torch_namespace())
-        return decrease_margin(self.cert.torch_values(states, self.task), self.cert.torch_values(nxt, self.task),
-                               self.eps)
+        xp = _torch_namespace()
+        nxt = self.model.step(states, a, xp=xp)
+        c_now, c_next = self.cert.torch_values(states, self.task), self.cert.torch_values(nxt, self.task)
+        if not self.reach_avoid:
+            return decrease_margin(c_now, c_next, self.eps)
+        h_next = self.model.constraint_margin(nxt, xp)
+        into = self._unsafe(h_next)
+        top = self.cert.top(self.task)
+        if top is not None:
+            c_next = torch.where(into, torch.full_like(c_next, top), c_next)
+        g = decrease_margin(c_now, c_next, self.eps)
+        g = torch.minimum(torch.where(into, torch.minimum(g, torch.full_like(g, -self.eps)), g), h_next)
+        safe_now = ~self._unsafe(self.model.constraint_margin(states, xp))
+        return torch.where(safe_now, g, torch.full_like(g, 1e3))
 
     def check(self, states: np.ndarray) -> np.ndarray:
-        """g in float64 through the model's numpy step; NaN where s or f(s) lies in G_i."""
+        """g in float64 through the model's numpy step; NaN where the condition does not apply (s or f(s) in
+        G_i; with ``reach_avoid``: s unsafe, or s or f(s) in G_i while f(s) is safe, and C lifted, a step
+        into the unsafe set at most -eps_i)."""
         s = np.asarray(states, dtype=np.float64)
         nxt = self.model.step(s, self.model.clip_action(self.policy.numpy_actions(s)))
-        g = decrease_margin(self.cert.values(s, self.task), self.cert.values(nxt, self.task), self.eps)
-        inside = _goal_contains(self.goal, s) | _goal_contains(self.goal, nxt)
-        return np.where(inside, np.nan, g)
+        if not self.reach_avoid:
+            g = decrease_margin(self.cert.values(s, self.task), self.cert.values(nxt, self.task), self.eps)
+            inside = _goal_contains(self.goal, s) | _goal_contains(self.goal, nxt)
+            return np.where(inside, np.nan, g)
+        un_now = np.asarray(self.model.violates(s), dtype=bool).reshape(-1)
+        un_next = np.asarray(self.model.violates(nxt), dtype=bool).reshape(-1)
+        g = decrease_margin(self.cert.lifted_values(s, self.task, un_now),
+                            self.cert.lifted_values(nxt, self.task, un_next), self.eps)
+        g = np.where(un_next, np.minimum(g, -self.eps), g)
+        goal_now = _goal_contains(self.goal, s) & ~un_now
+        goal_next = _goal_contains(self.goal, nxt) & ~un_next
+        applies = ~un_now & (un_next | (~goal_now & ~goal_next))
+        return np.where(applies, g, np.nan)
 
     def property(self) -> BoxProperty:
+        mode = ", reach-avoid" if self.reach_avoid else ""
         return BoxProperty(self.lower_bound, self.surrogate, self.check, strict=True,
-                           vacuous=self.vacuous if self.goal is not None else None,
-                           name=f"condition 2 (task {self.task}, action: {self.policy.name})")
+                           vacuous=self.vacuous if (self.goal is not None or self.reach_avoid) else None,
+                           name=f"condition 2 (task {self.task}, action: {self.policy.name}{mode})")
+
+
+@dataclass(frozen=True)
+class UnsafeTopCondition:
+    """The reach-avoid lift on boxes of task i: g(s) = -|C(s, i) - x_i| >= 0 on the box's unsafe states."""
+
+    cert: LayeredCertificate
+    task: int
+    model: Any
+    bounds: str = "crown"
+
+    def lower_bound(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+        """CROWN bounds of C over the box, lifted with the mask at 1 (the only states constrained are unsafe,
+        where the certificate's mask is set); -inf without a top level."""
+        top = self.cert.top(self.task)
+        lo, hi = BOUND_METHODS[self.bounds](self.cert.ops(self.task), low, high)
+        if top is None:
+            return torch.full_like(lo[:, 0], -float("inf"))
+        i = float(self.task)
+        c_lo, c_hi = reach_avoid_lift(lo[:, 0], i, 1.0), reach_avoid_lift(hi[:, 0], i, 1.0)
+        return torch.minimum(c_lo - top, top - c_hi)
+
+    def vacuous(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+        return box_safety(self.model, low, high) == int(Safety.SAFE)
+
+    def surrogate(self, states: torch.Tensor) -> torch.Tensor:
+        top = self.cert.top(self.task)
+        h = self.model.constraint_margin(states, _torch_namespace())
+        unsafe = h <= 0 if getattr(self.model, "unsafe_at_zero", True) else h < 0
+        c = self.cert.torch_values(states, self.task)
+        if top is None:  # (c * 0 keeps the graph the falsifier differentiates)
+            return torch.where(unsafe, c * 0.0 - 1.0, c * 0.0 + 1.0)
+        g = -(reach_avoid_lift(c, float(self.task), unsafe.to(c.dtype)) - top).abs()
+        return torch.where(unsafe, g, torch.ones_like(g))
+
+    def check(self, states: np.ndarray) -> np.ndarray:
+        """-|C(s, i) - x_i| of the real certificate in the reach-avoid view at unsafe states (``model.violates``),
+        NaN at safe ones; -inf at unsafe states of a certificate without a top level."""
+        s = np.asarray(states, dtype=np.float64)
+        unsafe = np.asarray(self.model.violates(s), dtype=bool).reshape(-1)
+        top = self.cert.top(self.task)
+        if top is None:
+            return np.where(unsafe, -np.inf, np.nan)
+        g = -np.abs(self.cert.lifted_values(s, self.task, unsafe) - top)
+        return np.where(unsafe, g, np.nan)
+
+    def property(self) -> BoxProperty:
+        return BoxProperty(self.lower_bound, self.surrogate, self.check, strict=False, vacuous=self.vacuous,
+                           name=f"unsafe top (task {self.task}): C = x_i on unsafe states")
+
+
+def unsafe_top(cert: BoundableCertificate, i: int, model: Any, bounds: str = "crown") -> BoxProperty:
+    """The "unsafe" property of task i as a ``BoxProperty`` (see ``UnsafeTopCondition``)."""
+    return UnsafeTopCondition(_compiled(cert, i), int(i), model, bounds).property()
 
 
 def _finite(box: Interval) -> torch.Tensor:
@@ -357,9 +507,10 @@ def _torch_namespace():
 
 
 def decrease(cert: BoundableCertificate, i: int, model: Any, policy: ActionSource, goal: Any = None,
-             bounds: str = "crown", coupling: str = "affine") -> BoxProperty:
-    """Condition 2 of task i as a ``BoxProperty`` (see ``DecreaseCondition``)."""
-    return DecreaseCondition(_compiled(cert, i), int(i), model, policy, goal, bounds, coupling).property()
+             bounds: str = "crown", coupling: str = "affine", reach_avoid: bool = False) -> BoxProperty:
+    """Condition 2 of task i as a ``BoxProperty`` (see ``DecreaseCondition``; ``reach_avoid``: the lifted view)."""
+    return DecreaseCondition(_compiled(cert, i), int(i), model, policy, goal, bounds, coupling,
+                             reach_avoid).property()
 
 
 def boundary(cert: BoundableCertificate, i: int, state_dim: int, bounds: str = "crown") -> BoxProperty:
@@ -431,7 +582,8 @@ def from_certificate(cert: LayerSource) -> LayeredCertificate:
     C(., i) = head_layers(i)(input_map(i)(s)): the input map read off as an affine layer in float64
     (task-relative coordinates, the task index feature, z-scoring; valid on boxes where it is affine,
     ``domain_check``), then the certificate's own layers (for an MLP its body and its parameterization's
-    head). Witnesses are re-checked through the real input map. A certificate without layers (an LSTM,
+    head). Witnesses are re-checked through the real input map, in the reach-avoid view through the
+    certificate's own lift (``values_at(..., unsafe=mask)``, ``top_level``). A certificate without layers (an LSTM,
     whose value depends on the history) raises ValueError.
     """
     if cert.state_dim is None:
@@ -451,4 +603,12 @@ def from_certificate(cert: LayerSource) -> LayeredCertificate:
         fn = cert.input_map(i)
         return check_affine(fn, affine_layer(fn, d), low, high)
 
-    return LayeredCertificate(layers, cert.eps, reference, domain_check)
+    def lifted(states: np.ndarray, i: int, unsafe: np.ndarray) -> np.ndarray:
+        return np.asarray(cert.values_at(states, i, reach_avoid=True, unsafe=unsafe), dtype=np.float64)
+
+    def top(i: int) -> float | None:
+        t = cert.top_level(np.array([int(i)])) if hasattr(cert, "top_level") else None
+        return None if t is None else float(np.asarray(t).reshape(-1)[0])
+
+    return LayeredCertificate(layers, cert.eps, reference, domain_check,
+                              lifted if hasattr(cert, "values_at") else None, top)

@@ -9,8 +9,13 @@ Region kinds (``REGION_KINDS``; the CLI's ``--region``):
 - ``box:LOW/HIGH``: a user box (comma-separated coordinates), with the agent's action,
   for every task asked for.
 
-``run_regions`` checks condition 2 (and, on request, condition 1) on each region
-with ``verifiers.regions.verify_box`` and returns ``RegionRecord``s; ``run_boundary``
+``run_regions`` checks condition 2 (and, on request, condition 1 and "unsafe", the
+reach-avoid lift C = x_i on the region's unsafe states) on each region with
+``verifiers.regions.verify_box`` and returns ``RegionRecord``s. Condition 2 is
+checked in the reach-avoid view by default (``RunSettings.reach_avoid``; the
+empirical checker's default): a transition into the unsafe set is a violation, so
+a region whose successors may be unsafe is split and searched for such a state
+(``verifiers.box_conditions``); ``reach_avoid=False`` checks plain Definition 3.2; ``run_boundary``
 checks condition 3 on pairs (s, t) of G_i and task i+1's start set (``boundary_regions``);
 ``write_verify_json`` writes them; ``plot_regions`` draws them in a 2-D projection
 coloured by status, with witnesses marked.
@@ -28,7 +33,15 @@ from typing import Any
 import numpy as np
 
 from certify.errors import InvalidValueError
-from verifiers.box_conditions import ActionSource, FixedAction, LayeredCertificate, boundary, decrease, nonnegativity
+from verifiers.box_conditions import (
+    ActionSource,
+    FixedAction,
+    LayeredCertificate,
+    boundary,
+    decrease,
+    nonnegativity,
+    unsafe_top,
+)
 from verifiers.regions import RegionResult, SearchSettings, Status, verify_box
 
 
@@ -53,7 +66,8 @@ class RegionRecord:
     low: list[float]
     high: list[float]
     action: str | list[float]
-    condition: int
+    condition: int | str
+    """1, 2, 3, or "unsafe" (the reach-avoid lift on the region's unsafe states)."""
     status: str
     lower_bound: float
     boxes: int
@@ -66,6 +80,12 @@ class RegionRecord:
     next_cert_value: float | None = None
     margin: float | None = None
     eps: float | None = None
+    witness_next_unsafe: bool | None = None
+    """Condition 2 in the reach-avoid view: whether the witness's successor is unsafe (``model.violates``)."""
+    reach_avoid: bool | None = None
+    """Condition 2: whether it was checked in the reach-avoid view."""
+    reason: str | None = None
+    """Why a region is ``unknown`` without a search, where it is."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -141,7 +161,8 @@ def regions_from_spec(spec: str, tasks: Sequence[int], family: Any, trajectories
 class RunSettings:
     """What to check and the per-region budget."""
 
-    conditions: tuple[int, ...] = (2,)
+    conditions: tuple[int | str, ...] = (2,)
+    """1, 2 and "unsafe" (condition 3 is ``run_boundary``'s)."""
     search: SearchSettings = field(default_factory=SearchSettings)
     bounds: str = "crown"
     coupling: str = "affine"
@@ -149,6 +170,8 @@ class RunSettings:
     """State coordinates that certificates and agents see wrapped to (-pi, pi] (default: the goal's angular ones)."""
     angle_margin: float = 0.5
     """A region must keep this far from the wrap at +-pi, so that its successors do not cross it either."""
+    reach_avoid: bool = True
+    """Condition 2 in the reach-avoid view (successors must be safe); False: plain Definition 3.2."""
 
 
 def _wrap_safe(region: Region, angle_dims: Sequence[int], margin: float) -> bool:
@@ -179,26 +202,34 @@ def run_regions(cert: LayeredCertificate, model: Any, regions: Sequence[Region],
             t0 = time.perf_counter()
             goal = family.task(reg.task).goal
             angles = settings.angle_dims if settings.angle_dims is not None else tuple(getattr(goal, "angular", ()))
+            reason = None
             if not _wrap_safe(reg, angles, settings.angle_margin) or not cert.valid_on(reg.low, reg.high, reg.task):
+                reason = ("the region crosses the angle wrap at +-pi, or the certificate's input map is not affine "
+                          "on it")
+            elif cond == "unsafe" and cert.top(reg.task) is None:
+                reason = "the certificate has no top level (paper parameterization): the reach-avoid lift is absent"
+            if reason is not None:
                 res = RegionResult(Status.UNKNOWN, float("nan"), 0, time.perf_counter() - t0,
-                                   details={"reason": "the region crosses the angle wrap at +-pi, or the "
-                                            "certificate's input map is not affine on it"})
+                                   details={"reason": reason})
                 prop = None
             elif cond == 1:
                 prop = nonnegativity(cert, reg.task, settings.bounds)
             elif cond == 2:
                 prop = decrease(cert, reg.task, model, source, goal, settings.bounds,
-                                settings.coupling)
+                                settings.coupling, reach_avoid=settings.reach_avoid)
+            elif cond == "unsafe":
+                prop = unsafe_top(cert, reg.task, model, settings.bounds)
             else:
-                raise ValueError(f"run_regions checks conditions 1 and 2 on state regions (condition 3 pairs "
-                                 f"regions of two tasks: run_boundary), got {cond}")
+                raise ValueError(f"run_regions checks conditions 1, 2 and 'unsafe' on state regions (condition 3 "
+                                 f"pairs regions of two tasks: run_boundary), got {cond!r}")
             if prop is not None:
                 res = verify_box(prop, reg.low, reg.high, settings.search)
             rec = RegionRecord(reg.task, reg.label, reg.low.tolist(), reg.high.tolist(),
                                "agent" if reg.action is None else list(reg.action), cond, res.status.value,
-                               res.lower_bound, res.boxes, res.time_s, res.open_boxes)
+                               res.lower_bound, res.boxes, res.time_s, res.open_boxes, reason=reason,
+                               reach_avoid=settings.reach_avoid if cond == 2 else None)
             if res.witness is not None:
-                _fill_witness(rec, res, cert, model, source, cond)
+                _fill_witness(rec, res, cert, model, source, cond, settings.reach_avoid)
             records.append(rec)
             if progress is not None:
                 progress(rec)
@@ -206,16 +237,24 @@ def run_regions(cert: LayeredCertificate, model: Any, regions: Sequence[Region],
 
 
 def _fill_witness(rec: RegionRecord, res: RegionResult, cert: LayeredCertificate, model: Any,
-                  source: ActionSource, cond: int) -> None:
+                  source: ActionSource, cond: int | str, reach_avoid: bool = False) -> None:
     s = np.asarray(res.witness, dtype=np.float64)[None]
     rec.witness = s[0].tolist()
     rec.margin = res.witness_value
+    if cond == "unsafe":
+        rec.cert_value = float(cert.lifted_values(s, rec.task, np.ones(1, dtype=bool))[0])
+        rec.eps = 0.0
+        return
     rec.cert_value = float(cert.values(s, rec.task)[0])
     if cond == 2:
         a = model.clip_action(source.numpy_actions(s))
         nxt = model.step(s, a)
         rec.witness_action, rec.witness_next = a[0].tolist(), nxt[0].tolist()
         rec.next_cert_value = float(cert.values(nxt, rec.task)[0])
+        if reach_avoid:
+            into = np.asarray(model.violates(nxt), dtype=bool).reshape(-1)
+            rec.witness_next_unsafe = bool(into[0])
+            rec.next_cert_value = float(cert.lifted_values(nxt, rec.task, into)[0])
         rec.eps = cert.eps(rec.task)
     else:
         rec.eps = 0.0
@@ -267,13 +306,15 @@ def run_boundary(cert: LayeredCertificate, model: Any, tasks: Sequence[int], set
 
 
 def summarize(records: Sequence[RegionRecord]) -> dict:
-    """Counts and shares per status, and time per verdict."""
+    """Counts and shares per status, time per verdict, and the counts per condition (``by_condition``)."""
     n = len(records)
     counts = {s.value: sum(r.status == s.value for r in records) for s in Status}
     times = [r.time_s for r in records]
+    by_condition = {str(c): {s.value: sum(r.status == s.value for r in records if r.condition == c) for s in Status}
+                    for c in dict.fromkeys(r.condition for r in records)}
     return {"regions": n, "counts": counts, "shares": {k: (v / n if n else 0.0) for k, v in counts.items()},
             "time_s": float(np.sum(times)) if times else 0.0, "max_time_s": float(np.max(times)) if times else 0.0,
-            "boxes": int(sum(r.boxes for r in records))}
+            "boxes": int(sum(r.boxes for r in records)), "by_condition": by_condition}
 
 
 def write_verify_json(records: Sequence[RegionRecord], path: str | Path, meta: dict | None = None) -> Path:
