@@ -54,7 +54,45 @@ def test_bad_region_and_conditions_exit_2(files, capsys):
     assert main(base + ["--region", "start"]) == 2  # start sets need an agent
     assert "agent" in capsys.readouterr().err
     assert main(base + ["--region", "tube:0.1", "--trajectories", str(files / "one.npz"), "--conditions", "4"]) == 2
-    assert "conditions 1, 2 and 3" in capsys.readouterr().err
+    assert "conditions 1, 2, 3 and unsafe" in capsys.readouterr().err
+    assert main(base + ["--region", "tube:0.1", "--trajectories", str(files / "one.npz"), "--conditions",
+                        "2,unsafes"]) == 2
+    err = capsys.readouterr().err
+    assert "--conditions" in err and len(err.strip().splitlines()) == 1
+
+
+def test_verify_reach_avoid_and_unsafe_next_to_a_parked_car(files, tmp_path, parking, follower_set):
+    """A box beside the rear parked car whose step (full right steer) collides: condition 2 is falsified in the
+    default reach-avoid view with a re-checked witness, and verified by --plain (the blind spot it closes);
+    "unsafe" verifies C = x_i on a box inside the parked car."""
+    import numpy as np
+
+    from certify.trajectories import TrajectorySet
+
+    s0 = np.array([[-10.0, 2.0, -0.05, 4.9], [-10.0, 0.0, 0.0, 0.0], [-10.0, 0.0, 0.0, 0.0]])  # then in the car
+    ts = TrajectorySet(states=s0, actions=np.array([[0.0, -1.0], [0.0, 0.0]]), lengths=[3], task_index=[5],
+                       solved=[False], goal_mask=np.zeros(3, bool), meta=dict(follower_set.meta))
+    ts.save(tmp_path / "near.npz")
+    out = tmp_path / "ra"
+    args = ["verify", "--certificate", str(files / "cert.pt"), "--trajectories", str(tmp_path / "near.npz"),
+            "--region", "tube:0.02", "--timeout", "10", "-q"]
+    assert main(args + ["--conditions", "2,unsafe", "-o", str(out)]) == 0
+    doc = json.loads((out / "verify.json").read_text())
+    assert doc["meta"]["reach_avoid"] is True and doc["meta"]["conditions"] == [2, "unsafe"]
+    c2 = [r for r in doc["regions"] if r["condition"] == 2]
+    assert [r["status"] for r in c2] == ["falsified", "verified"]  # the box inside the car: not condition 2's
+    assert c2[0]["reach_avoid"] is True
+    w = np.array(c2[0]["witness"])
+    assert np.all(np.abs(w - s0[0]) <= 0.02 + 1e-12)
+    assert not parking.violates(w) and c2[0]["witness_next_unsafe"] is True
+    nxt = parking.step(w[None], np.array([c2[0]["witness_action"]]))
+    assert parking.violates(nxt)[0] and c2[0]["next_cert_value"] == pytest.approx(1 / 6) and c2[0]["margin"] < 0
+    unsafe = [r for r in doc["regions"] if r["condition"] == "unsafe"]
+    assert [r["status"] for r in unsafe] == ["verified", "verified"]  # vacuous, then C = x_i in the car
+    assert doc["summary"]["by_condition"]["2"]["falsified"] == 1
+    assert main(args + ["--plain", "-o", str(tmp_path / "plain")]) == 0
+    plain = json.loads((tmp_path / "plain" / "verify.json").read_text())
+    assert plain["regions"][0]["status"] == "verified" and plain["meta"]["reach_avoid"] is False
 
 
 def test_condition_3_holds_by_construction_for_the_structured_certificate(files):

@@ -2,8 +2,13 @@
 
 For every region (``--region tube:R`` around each transition of ``--trajectories``,
 ``start`` = each task's start set, or ``box:LOW/HIGH``) and every task asked for,
-condition 2 (and, with ``--conditions 1,2``, condition 1) is proved, falsified
-with a re-checked witness, or left unknown / timed out; ``verify.json`` holds
+condition 2 (and, with ``--conditions 1,2``, condition 1; with ``unsafe``, the
+reach-avoid lift C = x_i on the region's unsafe states) is proved, falsified
+with a re-checked witness, or left unknown / timed out. Condition 2 is checked in
+the reach-avoid view, as ``certify check`` does by default: a transition into the
+unsafe set (``model.violates``) is a violation, so a region whose successors may
+be unsafe is searched for a state whose successor is (``--plain``: plain
+Definition 3.2); ``verify.json`` holds
 every verdict and ``regions.png`` draws them in the (x, y) projection. The
 action is the agent's (an SB3 zip, rebuilt as a torch network) or, without an
 agent, each trajectory's recorded action. LSTM certificates are refused: their
@@ -30,8 +35,11 @@ def verify_command(
     trajectories: Path | None = typer.Option(None, "--trajectories", help="trajectory set (.npz) for tube regions"),
     tasks: str | None = typer.Option(None, "--tasks", help="task indices, e.g. 5-9 (default: the trajectories' "
                                      "tasks, or the family's test tasks)"),
-    conditions: str = typer.Option("2", "--conditions", help="conditions to check: 2, 1,2 or 1,2,3 (3: G_i "
-                                   "against task i+1's start set, whatever --region says)"),
+    conditions: str = typer.Option("2", "--conditions", help="conditions to check, comma-separated: 1, 2, 3 "
+                                   "(G_i against task i+1's start set, whatever --region says) and unsafe (C = x_i "
+                                   "on the region's unsafe states), e.g. 2,unsafe"),
+    plain: bool = typer.Option(False, "--plain", help="condition 2 as plain Definition 3.2 (without the "
+                               "reach-avoid part: successors may be unsafe)"),
     timeout: float = typer.Option(10.0, "--timeout", callback=in_range(0, None), help="seconds per region and "
                                   "condition"),
     max_boxes: int = typer.Option(200_000, "--max-boxes", min=1, help="boxes per region before 'unknown'"),
@@ -61,12 +69,7 @@ def verify_command(
 
     if bounds not in BOUND_METHODS:
         fail(f"--bounds: unknown method {bounds!r}; choose one of: {', '.join(sorted(BOUND_METHODS))}")
-    try:
-        conds = tuple(sorted({int(c) for c in conditions.split(",") if c.strip()}))
-    except ValueError:
-        conds = ()
-    if not conds or not set(conds) <= {1, 2, 3}:
-        fail(f"--conditions: region verification checks conditions 1, 2 and 3, got {conditions!r}")
+    conds = _parse_conditions(conditions)
     _check_region(region)
     output_folder(output)
     cert = load_certificate_file(certificate)
@@ -117,7 +120,7 @@ def verify_command(
         fail(f"no regions: {region!r} over tasks {task_list} gave none")
     if any(r.low.size != model.state_dim for r in regs):
         fail(f"--region {region!r}: regions of {env_name} states need {model.state_dim} numbers per bound")
-    settings = RunSettings(conditions=state_conds, bounds=bounds,
+    settings = RunSettings(conditions=state_conds, bounds=bounds, reach_avoid=not plain,
                            search=SearchSettings(timeout_s=timeout, max_boxes=max_boxes, seed=seed))
     if not quiet:
         console.print(f"verifying {len(regs)} regions x {len(state_conds)} condition(s) ({region}, tasks "
@@ -131,7 +134,8 @@ def verify_command(
     meta = {"certificate": str(certificate), "certificate_sha256": certificate_sha256(certificate),
             "certificate_kind": cert.kind, "env": env_name, "region": region, "tasks": task_list,
             "agent": agent_info, "trajectories": None if trajectories is None else str(trajectories),
-            "conditions": list(conds), "timeout_s": timeout, "max_boxes": max_boxes, "bounds": bounds,
+            "conditions": list(conds), "reach_avoid": not plain, "timeout_s": timeout, "max_boxes": max_boxes,
+            "bounds": bounds,
             "eps": cert.eps_table(task_list),
             "provenance": provenance(seeds={"falsifier": seed},
                                      inputs={k: p for k, p in (("certificate", certificate),
@@ -150,6 +154,19 @@ def verify_command(
                               f"{sum(r.time_s for r in rs):.1f}")
     console.print(table)
     console.print(f"wrote {', '.join(str(f) for f in files)}")
+
+
+CONDITION_NAMES = {"1": 1, "2": 2, "3": 3, "unsafe": "unsafe"}
+
+
+def _parse_conditions(text: str) -> tuple[int | str, ...]:
+    """``--conditions``: comma-separated 1, 2, 3 and unsafe (one line and exit 2 for anything else)."""
+    names = [c.strip().lower() for c in text.split(",") if c.strip()]
+    bad = [c for c in names if c not in CONDITION_NAMES]
+    if not names or bad:
+        fail(f"--conditions: region verification checks conditions 1, 2, 3 and unsafe (comma-separated), "
+             f"got {text!r}")
+    return tuple(sorted({CONDITION_NAMES[c] for c in names}, key=str))
 
 
 def _check_region(region: str) -> None:
