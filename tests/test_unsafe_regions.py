@@ -134,7 +134,8 @@ def test_a_box_whose_step_can_collide_is_falsified_with_a_rechecked_witness(park
     cert = from_certificate(parking_cert)
     goal = m.family().task(i).goal
     assert violates_box(m, [NEAR_LOW], [NEAR_HIGH]) == [Safety.SAFE]
-    plain = verify_box(decrease(cert, i, m, FixedAction(RIGHT), goal), NEAR_LOW, NEAR_HIGH, SearchSettings(timeout_s=10))
+    plain = verify_box(decrease(cert, i, m, FixedAction(RIGHT), goal), NEAR_LOW, NEAR_HIGH,
+                       SearchSettings(timeout_s=10))
     assert plain.status is Status.VERIFIED  # plain Definition 3.2 does not see the collision
     res = verify_box(decrease(cert, i, m, FixedAction(RIGHT), goal, reach_avoid=True), NEAR_LOW, NEAR_HIGH,
                      SearchSettings(timeout_s=10))
