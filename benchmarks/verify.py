@@ -17,10 +17,19 @@ Printed per radius: regions, verified / falsified / unknown / timeout, mean and 
 a verdict, boxes per second; and the baseline: uniform random sampling of each region for the
 time its verification took, re-checked in float64 like the falsifier's witnesses: how many
 regions each finds a violation in. Aim (issue 7): a verdict on every tube of radius 0.05
-within 60 s on two cores.
+within 60 s on two cores. This section checks plain Definition 3.2 (as before the
+reach-avoid view).
+
+Second section, near obstacles (issue 11): the tubes around the test trajectories' states
+whose constraint margin (``model.constraint_margin``: distance-like gap to a parked car,
+the curb or the road edge) is below ``--near`` metres, at most ``--near-regions`` of them
+evenly spaced, checked for condition 2 in the reach-avoid view (the successor box must be
+certainly safe, else a state whose successor is unsafe is searched for) and for "unsafe"
+(C = x_i on the tube's unsafe states), beside plain condition 2 on the same tubes: verdict
+counts, how many falsifications are steps into the unsafe set, mean and max time per region.
 
     python -m benchmarks.verify [--tasks 5,10,15] [--radii 0.01,0.05,0.1] [--stride 5] [--timeout 30] [--split gradient]
-    python -m benchmarks.verify --quick       # task 5, stride 20, radii 0.01,0.05
+    python -m benchmarks.verify --quick       # task 5, stride 20, radii 0.01,0.05; 8 regions near obstacles
 """
 
 from __future__ import annotations
@@ -87,10 +96,12 @@ def main() -> None:
     ap.add_argument("--split", default="gradient", help="branch-and-bound split rule: gradient or widest")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--near", type=float, default=1.0, help="near obstacles: constraint margin below this [m]")
+    ap.add_argument("--near-regions", type=int, default=24, help="at most this many tubes near obstacles per radius")
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args()
     if args.quick:
-        args.tasks, args.radii, args.stride, args.timeout = "5", "0.01,0.05", 20, 20.0
+        args.tasks, args.radii, args.stride, args.timeout, args.near_regions = "5", "0.01,0.05", 20, 20.0, 8
     torch.set_num_threads(args.threads)
     tasks = [int(t) for t in args.tasks.split(",")]
     radii = [float(r) for r in args.radii.split(",")]
@@ -118,7 +129,8 @@ def main() -> None:
                                  for o, n in zip(train.state_offsets[:-1], train.lengths, strict=True)])
         agent = NetworkPolicy(fit_mlp_agent(train.states[acting], train.actions, args.seed), name="fitted MLP")
     action_name = "recorded actions" if agent is None else agent.name
-    settings = RunSettings(search=SearchSettings(timeout_s=args.timeout, seed=args.seed, split=args.split))
+    search = SearchSettings(timeout_s=args.timeout, seed=args.seed, split=args.split)
+    settings = RunSettings(search=search, reach_avoid=False)
     rng = np.random.default_rng(args.seed)
 
     print(f"\ncondition 2 in tubes around the oracle's test trajectories (tasks {tasks}, every {args.stride}th "
@@ -143,6 +155,36 @@ def main() -> None:
         print(f"{r:>6g} {len(recs):>7} {counts['verified']:>8} {counts['falsified']:>7} {counts['unknown']:>7} "
               f"{counts['timeout']:>7} {times.mean():>7.2f} {times.max():>7.2f} {boxes / times.sum():>8.0f} | "
               f"{found:>15} {samples:>10}")
+
+    near_obstacles(lc, model, test, tasks, radii, agent, search, args)
+
+
+def near_obstacles(lc, model, test, tasks, radii, agent, search, args) -> None:
+    """The reach-avoid section (module docstring): tubes near obstacles, reach-avoid and plain condition 2."""
+    family = model.family()
+    print(f"\nnear obstacles (constraint margin < {args.near:g} m): tubes around the oracle's test states, "
+          f"condition 2 reach-avoid and plain, and 'unsafe' (at most {args.near_regions} tubes per radius)")
+    print(f"{'R':>6} {'check':>12} {'regions':>7} {'verified':>8} {'falsif.':>7} {'unknown':>7} {'timeout':>7} "
+          f"{'into unsafe':>11} {'mean s':>7} {'max s':>7}")
+    for r in radii:
+        regions = regions_from_spec(f"tube:{r}", tasks, family, trajectories=test, has_agent=agent is not None)
+        centre = np.array([(reg.low + reg.high) / 2 for reg in regions])
+        near = [reg for reg, h in zip(regions, model.constraint_margin(centre), strict=True) if h < args.near]
+        if len(near) > args.near_regions:
+            near = [near[k] for k in np.linspace(0, len(near) - 1, args.near_regions).round().astype(int)]
+        if not near:
+            print(f"{r:>6g} no test state within {args.near:g} m of an obstacle")
+            continue
+        runs = (("2 reach-av.", RunSettings(conditions=(2,), search=search, reach_avoid=True)),
+                ("2 plain", RunSettings(conditions=(2,), search=search, reach_avoid=False)),
+                ("unsafe", RunSettings(conditions=("unsafe",), search=search)))
+        for name, settings in runs:
+            recs = run_regions(lc, model, near, agent=agent, settings=settings)
+            counts = {s: sum(x.status == s for x in recs) for s in ("verified", "falsified", "unknown", "timeout")}
+            into = sum(bool(x.witness_next_unsafe) for x in recs)
+            times = np.array([x.time_s for x in recs])
+            print(f"{r:>6g} {name:>12} {len(recs):>7} {counts['verified']:>8} {counts['falsified']:>7} "
+                  f"{counts['unknown']:>7} {counts['timeout']:>7} {into:>11} {times.mean():>7.2f} {times.max():>7.2f}")
 
 
 if __name__ == "__main__":
