@@ -1,0 +1,80 @@
+"""``run_benchmark``: plan the shards, run the missing ones on a backend in two phases, then aggregate and write."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from certify.benchmark.agents import plan_agents
+from certify.benchmark.aggregate import compute_statistics
+from certify.benchmark.backends import Backend
+from certify.benchmark.config import BenchmarkConfig, Notify
+from certify.benchmark.outputs import write_outputs
+from certify.benchmark.plan import agent_units, oracle_units, plan_shards, task_selection
+from certify.benchmark.records import BenchmarkResult
+from certify.benchmark.shard import run_agent_unit, run_oracle_unit
+from certify.errors import CertifyError
+
+
+class BenchmarkInterrupted(CertifyError):
+    """The run was interrupted (Ctrl-C); finished shards are kept and a rerun resumes."""
+
+    def __init__(self, done: int, lost: int, total: int, out_dir: Path):
+        self.done, self.lost, self.total = done, lost, total
+        super().__init__(f"interrupted: {done} of {total} shards finished and kept under {out_dir}/shards; "
+                         f"{lost} unit(s) in flight were lost; rerun the same command to resume")
+
+
+def run_benchmark(config: BenchmarkConfig, notify: Notify | None = None) -> BenchmarkResult:
+    """Run the protocol (see ``certify.benchmark``); raises ``BenchmarkInterrupted`` on Ctrl-C."""
+    t0 = time.perf_counter()
+    cfg = config.resolved()
+    out = cfg.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    say = notify or (lambda _m: None)
+    entries = plan_agents(cfg, notify)
+    tasks = {env: task_selection(cfg, env) for env in cfg.envs}
+
+    # which shards exist already (same fingerprint), which units are needed
+    expected = plan_shards(cfg, entries, tasks)
+    missing = [s for s in expected if s.read(out) is None]
+    skipped = len(expected) - len(missing)
+    if skipped:
+        say(f"resuming: {skipped} of {len(expected)} shards already finished under {out}/shards")
+
+    o_units = oracle_units(cfg, missing)
+    state = {"done": 0, "in_flight": 0}  # shards written and units running now (the interrupt message)
+    try:
+        with Backend(cfg) as backend:
+            oracle_paths: dict[tuple, str] = {}
+            if o_units:
+                say(f"phase 1: {len(o_units)} oracle-trained certificate(s) ({cfg.planner}, {cfg.oracle_episodes} "
+                    "plan(s) per training task)")
+                state["in_flight"] = min(cfg.jobs, len(o_units))
+                for res in backend.map(run_oracle_unit, o_units):
+                    oracle_paths[(res["env"], res["kind"], res["repetition"])] = res["path"]
+            a_units = agent_units(cfg, missing, tasks, oracle_paths)
+            if a_units:
+                say(f"phase 2: {len(a_units)} rollout unit(s) writing {len(missing)} shard(s) "
+                    f"({cfg.backend} backend, {cfg.jobs} job(s))")
+                state["in_flight"] = min(cfg.jobs, len(a_units))
+                for k, rows in enumerate(backend.map(run_agent_unit, a_units), start=1):
+                    state["in_flight"] = min(cfg.jobs, len(a_units) - k)
+                    state["done"] += len(rows)
+                    r0 = rows[0]
+                    say(f"[{k}/{len(a_units)}] {r0['env']} {r0['agent']} rep {r0['repetition']}: " + ", ".join(
+                        f"{r['source']}-{r['kind']} " + ("no certificate" if r["status"] != "ok"
+                                                         else f"{r['test_violation_pct']:.2f} %") for r in rows))
+    except KeyboardInterrupt:
+        kept = sum(s.read(out) is not None for s in expected)
+        raise BenchmarkInterrupted(kept, state["in_flight"], len(expected), out) from None
+
+    records = []
+    for s in expected:
+        rec = s.read(out)
+        if rec is None:
+            raise CertifyError(f"shard {s.label} is missing after the run")
+        records.append(rec)
+    stats = compute_statistics(records, cfg)
+    files = write_outputs(cfg, entries, records, stats)
+    return BenchmarkResult(cfg, records, stats, files, len(missing), skipped, time.perf_counter() - t0)
