@@ -28,6 +28,19 @@ from certify.tasks import TaskFamily
 from certify.trajectories import Trajectory, TrajectorySet
 
 EnvFactory = Callable[[], gym.Env]
+STEPPERS = ("batch", "envs")
+"""``env_rollout``'s steppers: the model's batched stand-ins where it has them, or env instances."""
+
+
+BATCH_ENVS = ("certify/FetchReach-v0",)
+"""Envs with batched stand-ins (``stepper="batch"``)."""
+
+
+def _batch_envs(model: EnvModel, n: int, env_kwargs: dict):
+    """``n`` batched stand-ins for ``model.env_id`` (one of ``BATCH_ENVS``) with ``.envs`` and ``.close()``."""
+    from certify.envs.fetch_batch import FetchBatch
+
+    return FetchBatch(n, **env_kwargs)
 
 
 def _batch_obs(obs: list) -> Any:
@@ -49,6 +62,7 @@ def env_rollout(
     n_envs: int = 16,
     env_kwargs: dict | None = None,
     progress: Callable[[int], None] | None = None,
+    stepper: str = "batch",
 ) -> TrajectorySet:
     """Roll ``policy`` on every (task, episode) pair through simulator instances of ``model.env_id``.
 
@@ -63,15 +77,26 @@ def env_rollout(
         n_envs: how many environment instances run in lock-step.
         env_kwargs: keyword arguments of the default ``make_env`` (family parameters).
         progress: called with the number of finished episodes after each chunk of the pool (display only).
+        stepper: "batch" (default): for the envs of ``BATCH_ENVS`` (Fetch: ``certify.envs.fetch_batch``), when
+            no ``make_env`` is given, stand-ins on one MuJoCo model, bit-identical to env instances and faster;
+            "envs": always gymnasium env instances.
     """
+    if stepper not in STEPPERS:
+        raise ValueError(f"unknown stepper {stepper!r}; choose {' or '.join(STEPPERS)}")
     family = family or model.family()
     task_indices = [int(i) for i in task_indices]
     tasks, task_of, starts = episode_layout(model, family, task_indices, episodes, seed, starts)
     n = len(task_of)
-    if make_env is None:
-        kwargs = dict(env_kwargs or {})
-        make_env = lambda: gym.make(model.env_id, **kwargs).unwrapped  # noqa: E731
-    pool = [make_env() for _ in range(max(1, min(int(n_envs), n)))]
+    size = max(1, min(int(n_envs), n))  # the same pool size either way: the policy sees the same batches
+    batch = None
+    if make_env is None and stepper == "batch" and model.env_id in BATCH_ENVS:
+        batch = _batch_envs(model, size, dict(env_kwargs or {}))
+        pool = batch.envs
+    else:
+        if make_env is None:
+            kwargs = dict(env_kwargs or {})
+            make_env = lambda: gym.make(model.env_id, **kwargs).unwrapped  # noqa: E731
+        pool = [make_env() for _ in range(size)]
     trajectories: list[Trajectory | None] = [None] * n
     try:
         for lo in range(0, n, len(pool)):
@@ -84,6 +109,8 @@ def env_rollout(
     finally:
         for env in pool:
             env.close()
+        if batch is not None:
+            batch.close()
     info = {"producer": "certify.simulator_rollout", "seed": int(seed), "episodes": int(episodes),
             "tasks": task_indices, **model.describe()}
     info.update(meta or {})
@@ -145,7 +172,7 @@ def rollout_any(model: EnvModel, policy: Callable[..., np.ndarray], task_indices
                 progress: Callable[[int], None] | None = None, **env_options: Any) -> TrajectorySet:
     """``env_rollout`` for models whose ``needs_simulator`` is true (Fetch), else the batched ``certify.rollout``.
 
-    ``env_options`` (``make_env``, ``n_envs``, ``env_kwargs``) go to ``env_rollout`` only.
+    ``env_options`` (``make_env``, ``n_envs``, ``env_kwargs``, ``stepper``) go to ``env_rollout`` only.
     """
     if model.needs_simulator:
         return env_rollout(model, policy, task_indices, episodes=episodes, seed=seed, starts=starts, family=family,

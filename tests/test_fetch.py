@@ -142,3 +142,42 @@ def test_rollout_any_goes_through_the_simulator_for_fetch(fetch):
 
     ts = rollout_any(fetch, greedy, [3], episodes=1, seed=0, n_envs=1)
     assert ts.meta["producer"] == "certify.simulator_rollout" and ts.solved.all()
+
+
+def _same_trajectories(a, b) -> None:
+    for k in ("states", "actions", "lengths", "solved", "goal_mask", "task_index"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+
+
+@pytest.mark.parametrize("policy", ["greedy", "shipped-sac-her", "random"])
+def test_batched_stepper_gives_the_env_instances_trajectories_bit_for_bit(fetch, policy):
+    """certify.envs.fetch_batch (the default stepper) against FetchReachEnv instances: same bits, including starts
+    away from the stock start (driven there by the template env) and pools that run several chunks."""
+    if policy == "greedy":
+        pol = GreedyReachPolicy(gain=0.3)  # slower than the baseline: episodes of 10-20 steps
+    elif policy == "random":
+        rng = np.random.default_rng(0)
+        pol = lambda obs: rng.uniform(-1.5, 1.5, size=(len(obs["observation"]), 4))  # noqa: E731 (clipped)
+    else:
+        from certify.agents import load_agent
+
+        pol = load_agent("shipped:fetch_sac_her", fetch).policy
+    starts = np.tile(np.asarray(STOCK_START), (6, 1))
+    starts[1, :3] += (0.03, -0.02, 0.04)
+    starts[4, :3] += (-0.05, 0.05, 0.0)
+    kw = dict(episodes=2, seed=3, starts=starts, n_envs=4)
+    if policy == "random":
+        rng = np.random.default_rng(0)
+        envs = env_rollout(fetch, pol, [0, 5, 9], stepper="envs", **kw)
+        rng = np.random.default_rng(0)
+        batch = env_rollout(fetch, pol, [0, 5, 9], stepper="batch", **kw)
+    else:
+        envs = env_rollout(fetch, pol, [0, 5, 9], stepper="envs", **kw)
+        batch = env_rollout(fetch, pol, [0, 5, 9], **kw)
+    _same_trajectories(envs, batch)
+    assert (envs.lengths > 2).any()
+
+
+def test_unknown_stepper_is_refused(fetch):
+    with pytest.raises(ValueError, match="unknown stepper 'fast'"):
+        env_rollout(fetch, greedy, [0], stepper="fast")
