@@ -25,8 +25,6 @@ def resolve_spec(spec: str) -> str:
 
 
 @dataclass(frozen=True)
-
-
 class AgentEntry:
     """One agent on one env: its folder name, the spec workers load, what reports record of it."""
 

@@ -24,8 +24,6 @@ Notify = Callable[[str], None]
 
 
 @dataclass(frozen=True)
-
-
 class BenchmarkConfig:
     """What ``run_benchmark`` runs. ``None`` fields take the ``FULL`` (or, with ``quick``, ``QUICK``) values.
 

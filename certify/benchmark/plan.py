@@ -24,8 +24,6 @@ def fingerprint(obj: Any) -> str:
 
 
 @dataclass(frozen=True)
-
-
 class Shard:
     """One shard a run needs: an agent's check against one certificate (source, kind) in one repetition."""
 

@@ -12,8 +12,6 @@ from certify.benchmark.config import BenchmarkConfig
 
 
 @dataclass
-
-
 class Record:
     """One shard: an agent's check against one certificate in one repetition (a row of runs.parquet).
 
@@ -89,8 +87,6 @@ def read_shard(path: Path, fingerprint: str) -> Record | None:
 
 
 @dataclass
-
-
 class BenchmarkResult:
     """What ``run_benchmark`` made.
 

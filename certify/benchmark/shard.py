@@ -17,8 +17,6 @@ from certify.benchmark.records import Record, shard_path
 
 
 @dataclass(frozen=True)
-
-
 class OracleUnit:
     """Plan the oracle and train the oracle-trained certificate of (env, kind, repetition)."""
 
@@ -32,8 +30,6 @@ class OracleUnit:
 
 
 @dataclass(frozen=True)
-
-
 class AgentUnit:
     """Roll one agent out in one repetition and write its missing shards (``jobs``: (source, kind, fingerprint))."""
 
