@@ -1,16 +1,20 @@
-"""False alarms of the default certificate, before and after the oracle cover (issue 11 item 3).
+"""False alarms of the default certificate: the sound rule, the deadline, the time-to-go certificate (issue 11).
 
 Per environment (``--env parking|reacher|fetch|all``), the same rollouts are checked
-against two default certificates (``certify.evaluation.oracle_certificate``), each
+against three default-style certificates (``certify.evaluation.oracle_certificate``,
+the oracle cover; they share the cover: the same pace (1 + slack) f = 1.25), each
 trained with ``--seeds`` seeds:
 
-- before: ``OracleCertificateConfig(cover=None, training=LENIENT)``: trained on the
-  CasADi oracle's nominal trajectories alone, with the lenient margin rule the default
-  had before the verdict work (f = 0.25, slack 3);
-- cover only: the cover with the lenient rule; sound only: the nominal oracle with the
-  sound rule (each change alone);
-- after: the default, ``OracleCertificateConfig()``: the oracle cover
-  (``certify.cover``) and the sound rule (f = 1, slack 0.25; ``sound_training``).
+- before: the default of the second session: ``structured``, the sound rule f = 1 per
+  step (slack 0.25), no deadline;
+- deadline only: ``structured`` with the deadline rule (f = 0.05 per step and
+  V(s_t) < 1 - t / N_i; ``certify.conditions``);
+- after: the default, ``OracleCertificateConfig()``: the environment's
+  parameterization (``togo`` on Car-Parking, ``structured`` elsewhere) with the
+  deadline rule.
+
+(The first session's certificate, nominal oracle and lenient f = 0.25, and the cover
+alone were measured by this script's earlier version; their figures are in the README.)
 
 Rollouts (``certify.agents.load_agent(spec, model).rollout``, seed 0, ``--episodes``
 per task): the CasADi oracle on the test tasks (its own test trajectories), the
@@ -52,8 +56,8 @@ from certify.trajectories import TrajectorySet
 from verifiers.empirical import check
 
 ENVS = ("parking", "reacher", "fetch")
-LENIENT = {"fraction": 0.25, "slack": 3.0}
-"""The margin rule of the default certificate before the cover (f = 0.25, hinge slack 3)."""
+SOUND = {"fraction": 1.0, "deadline": False, "slack": 0.25}
+"""The margin rule of the default certificate before the deadline (f = 1 per step, hinge slack 0.25)."""
 
 
 @dataclass
@@ -102,14 +106,12 @@ class CertRun:
 
 
 def configs(seed: int, cover: dict | None = None) -> dict[str, OracleCertificateConfig]:
-    """The certificates compared: before (no cover, lenient rule), the cover alone (lenient rule), the sound
-    rule alone (no cover), and after (the default: both; ``cover`` overrides fields of its ``CoverConfig``)."""
+    """The certificates compared (module docstring); ``cover`` overrides fields of their ``CoverConfig``."""
     after = OracleCertificateConfig(seed=seed)
     if cover:
         after = dataclasses.replace(after, cover=dataclasses.replace(after.cover, **cover))
-    return {"before": OracleCertificateConfig(seed=seed, cover=None, training=LENIENT),
-            "cover only": dataclasses.replace(after, training=LENIENT),
-            "sound only": dataclasses.replace(after, cover=None),
+    return {"before": dataclasses.replace(after, param="structured", training=SOUND),
+            "deadline only": dataclasses.replace(after, param="structured"),
             "after": after}
 
 
@@ -192,18 +194,17 @@ def _ratio(after: list[float], before: list[float]) -> str:
 
 def print_env(env: str, sets: list[Rollouts], runs: dict) -> None:
     after = runs["after"]
-    print(f"\n## {env}: false alarms (solved trajectories not certified), before -> after the oracle cover")
-    print("before: nominal CasADi oracle, lenient rule f = 0.25, slack 3; cover only: the oracle cover, lenient rule; "
-          "sound only: nominal oracle, sound rule f = 1, slack 0.25; after (the default): cover and sound rule")
-    print(f"{'agent':<22} {'solved':>9} | false alarms %: {'before':>16} {'cover only':>16} {'sound only':>16} "
-          f"{'after':>16} {'ratio':>6} | viol. %: {'before':>14} {'after':>14} | failed w/o viol. %: "
-          f"{'before':>6} {'after':>6}")
+    print(f"\n## {env}: false alarms (solved trajectories not certified): before -> deadline -> after")
+    print("before: structured, sound rule f = 1 (the second session's default); deadline only: structured, "
+          "f = 0.05 with the deadline; after (the default): the env's parameterization with the deadline")
+    print(f"{'agent':<28} {'solved':>9} | false alarms %: {'before':>16} {'deadline only':>16} {'after':>16} "
+          f"{'ratio':>6} | viol. %: {'before':>14} {'after':>14} | failed w/o viol. %: {'before':>6} {'after':>6}")
     for s in sets:
         m = {name: [r.measures[s.label] for r in rs] for name, rs in runs.items()}
         fa = {name: [x.false_alarm_pct for x in ms] for name, ms in m.items()}
         mb, ma = m["before"], m["after"]
-        print(f"{s.label:<22} {f'{mb[0].solved}/{mb[0].solved + mb[0].failed}':>9} | {'':>15} "
-              f"{_stat(fa['before']):>16} {_stat(fa['cover only']):>16} {_stat(fa['sound only']):>16} "
+        print(f"{s.label:<28} {f'{mb[0].solved}/{mb[0].solved + mb[0].failed}':>9} | {'':>15} "
+              f"{_stat(fa['before']):>16} {_stat(fa['deadline only']):>16} "
               f"{_stat(fa['after']):>16} {_ratio(fa['after'], fa['before']):>6} | {'':>8} "
               f"{_stat([x.violation_pct for x in mb]):>14} {_stat([x.violation_pct for x in ma]):>14} | {'':>18} "
               f"{_stat([x.failed_silent_pct for x in mb]):>6} {_stat([x.failed_silent_pct for x in ma]):>6}")

@@ -37,6 +37,9 @@ bounds); nothing here imports torch, planners or verifiers.
   paired by episode (``boundary_pairs``): the episode number the set records
   (``meta["episode_of"]``, written by ``planners.registry.plan_tasks``) where it
   has a valid one, else the trajectory's rank among those of its task.
+- The deadline (``deadline_margin``; rules with ``MarginRule.deadline``, the default "deadline" preset):
+  a checked transition (s_j, s_{j+1}) also needs C(s_{j+1}, i) < x_{i+1} + (x_i - x_{i+1})(1 - (j + 1) / N_i);
+  its condition-2 margin is the smaller of the two.
 - A margin <= 0 is a violation (``violated``; NaN counts as a violation).
 
 Theorem (soundness of the verdict). Let C be a structured reach-avoid certificate
@@ -72,6 +75,23 @@ contradiction of (b) needs (x_i - x_{i+1})(1 - 4u) > (x_i - x_{i+1})(1 - DELTA) 
 i.e. DELTA > 4u (1 + x_i / (x_i - x_{i+1})) = 4u (3 + i): the condition the
 DELTA margin must meet. With DELTA = 1e-6 it holds for i < 2.2e9; ``MarginRule.eps``
 refuses a sound rule beyond ``MAX_SOUND_TASK`` (half that bound). []
+
+Theorem (soundness with the deadline). Let C be a structured reach-avoid certificate whose rule checks the
+deadline (``MarginRule.deadline``, any f > 0) and let tau be a complete trajectory of task i. If the checker
+finds zero violations on tau, then tau entered G_i within N_i steps and never entered the unsafe set.
+
+Proof. (a) is as above. (b) If tau did not end in the goal, it is complete and not unsafe, so it has at least
+N_i transitions; if s_0, ..., s_{N_i} all lie outside G_i, the transition (s_{N_i - 1}, s_{N_i}) is checked,
+and its deadline margin x_{i+1} + (x_i - x_{i+1})(1 - N_i / N_i) - C(s_{N_i}) is fl(x_{i+1}) - C(s_{N_i}) in
+floats (N_i / N_i = 1 and 1 - 1 = 0 exactly, gap 0 = 0, fl(a) + 0 = fl(a)), negative because the checker
+asserts C > fl(x_{i+1}) on safe states: a violation. So some s_t with t <= N_i lies in G_i. []
+
+The deadline reads V as a time-to-go: at step t a state must sit below the share of the horizon left
+(V(s_t) < 1 - t / N_i), so a trajectory that will run out of time is flagged where its certificate says the
+time left is too short, not only at the horizon, while the per-step margin f only has to catch a step that
+makes no progress (a stall, a loop, a step back). With f >= 1 the deadline adds nothing (each step already
+drops V by 1 / N_i from below 1); with a small f it lets an agent be slower than the oracle for a while
+and still pass, as long as it is on time (Car-Parking: ``docs/research.md`` section 6 has the measurement).
 
 With f < 1 part (b) fails: V can fall by f over the horizon, so a trajectory can
 run its whole horizon without reaching the goal and show no violation (docs/research.md
@@ -146,27 +166,49 @@ def top_level(task_index: np.ndarray) -> np.ndarray:
 
 
 # --- the margin rule -------------------------------------------------------------------------------------------
-MARGIN_PRESETS = {"sound": 1.0, "lenient": 0.25}
-"""Named margin fractions f: "sound" (epsV_i = 1/N_i, the theorem's) and "lenient" (the prototype's 0.25)."""
+MARGIN_PRESETS = {"sound": 1.0, "lenient": 0.25, "deadline": 0.05}
+"""Named margin fractions f: "sound" (epsV_i = 1/N_i, the theorem's), "lenient" (the prototype's 0.25) and
+"deadline" (f = 0.05 per step, with the deadline condition: sound by the second theorem)."""
+DEADLINE_PRESETS = frozenset({"deadline"})
+"""The presets whose rule checks the deadline (``MarginRule.deadline``)."""
+DEFAULT_MARGIN = "deadline"
+"""The preset of ``certify train`` and of the default certificate."""
+TRAINING_PACE = 1.25
+"""The per-step drop of V a deadline rule trains for, in units of 1/N_i: the sound rule's (1 + slack) f."""
 
 
-def default_slack(fraction: float) -> float:
-    """The training hinge's default slack for a margin fraction f: (1 + slack) f = max(1, 1.25 f).
+def margin_rule(preset: str, fraction: float | None = None) -> MarginRule:
+    """The rule a preset names (``MARGIN_PRESETS``), with its f replaced by ``fraction`` where given."""
+    if preset not in MARGIN_PRESETS:
+        raise InvalidValueError(f"unknown margin rule {preset!r}; choose one of: {', '.join(sorted(MARGIN_PRESETS))}")
+    return MarginRule(MARGIN_PRESETS[preset] if fraction is None else float(fraction), preset in DEADLINE_PRESETS)
+
+
+def default_slack(fraction: float, deadline: bool = False) -> float:
+    """The training hinge's default slack for a margin fraction f: (1 + slack) f = max(1, 1.25 f), and for a
+    deadline rule (1 + slack) f = ``TRAINING_PACE`` (the sound rule's trained drop, whatever the checked f).
 
     The trained per-step drop of V is then max(1, 1.25 f) / N_i: for f <= 0.8 it is 1/N_i (f = 0.25 -> slack 3,
     the long-standing default, measured to keep unseen Car-Parking tasks clean; f = 0.5 -> 1), for the sound
     f = 1 it is 25 % above the checked margin (slack 0.25). An oracle trajectory of l checked transitions then
     needs V to fall by max(1, 1.25 f) l / N_i < 1 over (DELTA, 1 - DELTA): the horizon room each environment's
     horizon rule leaves (docs/research.md section 5; the environments' docstrings give their measurements).
+    A deadline rule trains as the sound rule does (the same cover, the same feasibility filter), and checks a
+    smaller per-step margin: its soundness comes from the deadline.
     """
+    if deadline:
+        return max(TRAINING_PACE / fraction - 1.0, 0.0)
     return max(1.0 / fraction, 1.25) - 1.0
 
 
 @dataclass(frozen=True)
 class MarginRule:
-    """x_i = 1/(1+i), epsV_i = fraction / N_i, eps_i = (x_i - x_{i+1}) * epsV_i; f >= 1 is ``sound``."""
+    """x_i = 1/(1+i), epsV_i = fraction / N_i, eps_i = (x_i - x_{i+1}) * epsV_i; with ``deadline`` condition 2
+    also asks C(s_t, i) < x_{i+1} + (x_i - x_{i+1})(1 - t / N_i) (``deadline_margin``). ``sound``: f >= 1 or
+    the deadline (the module's two theorems)."""
 
-    fraction: float = MARGIN_PRESETS["sound"]
+    fraction: float = MARGIN_PRESETS[DEFAULT_MARGIN]
+    deadline: bool = DEFAULT_MARGIN in DEADLINE_PRESETS
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.fraction) and 0.0 < self.fraction <= 4.0):
@@ -174,8 +216,16 @@ class MarginRule:
 
     @property
     def sound(self) -> bool:
-        """Whether the rule meets the theorem's f >= 1 (module docstring)."""
-        return self.fraction >= 1.0
+        """Whether a theorem of the module docstring applies: f >= 1 (the first) or the deadline (the second)."""
+        return self.fraction >= 1.0 or self.deadline
+
+    @property
+    def name(self) -> str:
+        """The preset's name where the rule is one ("sound", "lenient", "deadline"), else "f = ..."."""
+        for k, f in MARGIN_PRESETS.items():
+            if f == self.fraction and (k in DEADLINE_PRESETS) == self.deadline:
+                return k
+        return f"f = {self.fraction:g}" + (" with deadline" if self.deadline else "")
 
     @staticmethod
     def level(i) -> np.ndarray | float:
@@ -196,17 +246,20 @@ class MarginRule:
 
     def eps(self, i, horizon) -> np.ndarray | float:
         """eps_i = (x_i - x_{i+1}) * epsV_i (a sound rule refuses tasks beyond ``MAX_SOUND_TASK``)."""
-        if self.sound and np.any(np.asarray(i) > MAX_SOUND_TASK):
+        if self.fraction >= 1.0 and np.any(np.asarray(i) > MAX_SOUND_TASK):
             raise ValueError(f"task index beyond {MAX_SOUND_TASK}: float64 rounding would void the sound rule")
         return self.level_gap(i) * self.eps_progress(horizon)
 
     def to_dict(self) -> dict:
-        return {"rule": "levels 1/(1+i), epsV_i = fraction / N_i, eps_i = (x_i - x_{i+1}) epsV_i", **asdict(self)}
+        return {"rule": "levels 1/(1+i), epsV_i = fraction / N_i, eps_i = (x_i - x_{i+1}) epsV_i"
+                + (", C(s_t) < x_{i+1} + (x_i - x_{i+1})(1 - t / N_i)" if self.deadline else ""), **asdict(self)}
 
     @classmethod
     def from_dict(cls, d: dict) -> MarginRule:
-        # files written before the sound default all record their fraction; one without is the old default
-        return cls(fraction=float(d.get("fraction", MARGIN_PRESETS["lenient"])))
+        # files written before the sound default all record their fraction; one without is the old default;
+        # files written before the deadline have none
+        return cls(fraction=float(d.get("fraction", MARGIN_PRESETS["lenient"])),
+                   deadline=bool(d.get("deadline", False)))
 
 
 def sound_margins(eps: np.ndarray, gap: np.ndarray, horizon: np.ndarray) -> bool:
@@ -228,6 +281,14 @@ def decrease_margin(c_now: Any, c_next: Any, eps: Any) -> Any:
     """Condition 2: C(s_j, i) - C(s_{j+1}, i) - eps_i (with lower bounds of C(s_j) and upper bounds of C(s_{j+1})
     it is a lower bound of the margin)."""
     return c_now - c_next - eps
+
+
+def deadline_margin(c: Any, i: Any, t: Any, horizon: Any) -> Any:
+    """The deadline at the state s_t of a task-i trajectory (t steps after its start): x_{i+1} + (x_i - x_{i+1})
+    (1 - t / N_i) - C(s_t, i), i.e. (x_i - x_{i+1})(1 - t / N_i - V) for a structured C: V(s_t) must stay below
+    the share of the horizon left. At t = N_i the bound is x_{i+1} exactly (1 - N_i / N_i = 0 in floats), below
+    every safe state's C: a state outside G_i at step N_i always violates it (the second theorem)."""
+    return 1.0 / (2.0 + i) + level_gap(i) * (1.0 - t / horizon) - c
 
 
 def boundary_margin(c_last: Any, c_first: Any) -> Any:

@@ -131,10 +131,13 @@ def sound_fraction() -> float:
 
 
 def sound_training() -> dict:
-    """Training settings of the sound rule: f = ``sound_fraction()``, hinge slack 0.25 (research.md section 5)."""
-    from certify.conditions import default_slack
+    """Training settings of the default (sound) rule, ``certify.conditions.DEFAULT_MARGIN``: the deadline
+    preset, f = 0.05 per step with the deadline, hinge slack such that (1 + slack) f = 1.25, the pace the
+    sound rule f = 1 trains at (research.md section 5), so the cover's feasibility filter is the same."""
+    from certify.conditions import DEFAULT_MARGIN, default_slack, margin_rule
 
-    return {"fraction": sound_fraction(), "slack": default_slack(sound_fraction())}
+    rule = margin_rule(DEFAULT_MARGIN)
+    return {"fraction": rule.fraction, "deadline": rule.deadline, "slack": default_slack(rule.fraction, rule.deadline)}
 
 
 @dataclass(frozen=True)
@@ -530,7 +533,8 @@ def _assemble(model: EnvModel, config: CoverConfig, results: list[PlannedStart],
         "episode_of": [r.start.episode for r in kept],
         "cover": {
             "config": config.to_dict(),
-            "rule": {"fraction": fraction, "slack": slack},
+            # what the filter used: the pace (1 + slack) f (a rule of the same pace gets the same cover)
+            "rule": {"fraction": fraction, "slack": slack, "pace": (1.0 + slack) * fraction},
             "source": [r.start.source for r in kept],
             "planner": [r.planner for r in kept],
             "counts": stats,

@@ -37,7 +37,7 @@ import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager, contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -204,9 +204,10 @@ class OracleCertificateConfig:
         episodes: nominal starts per training task.
         seed: seeds the start states, the planners, the cover's draws and the certificate's training.
         network: "mlp" or "lstm".
-        param: "structured" (default) or "paper".
-        training: ``TrainingConfig`` fields; default the sound margin rule (``certify.cover.sound_training``:
-            f = 1, slack 0.25).
+        param: "structured", "togo" or "paper"; default (None) the environment's (``EnvSpec.certificate``:
+            "togo" on Car-Parking, "structured" elsewhere).
+        training: ``TrainingConfig`` fields; default the deadline margin rule (``certify.cover.sound_training``:
+            f = 0.05 per step with the deadline, trained at the sound rule's pace, 1.25 / N_i per step).
         cover: the oracle cover to train on (``certify.cover``: plans from the task starts and from states
             off the nominal paths, plans infeasible for the margin rule dropped); None trains on
             ``plan_oracle``'s nominal trajectories alone (the certificate before the cover).
@@ -216,8 +217,12 @@ class OracleCertificateConfig:
     episodes: int = 4
     seed: int = 0
     network: str = "mlp"
-    param: str = "structured"
+    param: str | None = None
     training: dict = field(default_factory=_default_training)
+
+    def resolved(self, model: EnvModel) -> OracleCertificateConfig:
+        """This config with ``param`` filled in from the environment's spec where it is None."""
+        return self if self.param is not None else replace(self, param=default_param(model))
     cover: CoverConfig | None = field(default_factory=_default_cover)
 
     def key(self, model: EnvModel) -> str:
@@ -230,6 +235,16 @@ class OracleCertificateConfig:
                            "certify": __version__},
                           sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def cover_key(model: EnvModel, config: OracleCertificateConfig, fraction: float, slack: float) -> str:
+    """The cache key of an oracle cover: the cover's config, starts, seed, the rule's pace and the model."""
+    from certify import __version__
+
+    blob = json.dumps({"cover": asdict(config.cover), "episodes": config.episodes, "seed": config.seed,
+                       "pace": round((1.0 + slack) * fraction, 12), "model": model.describe(),
+                       "certify": __version__}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
 
 
 @dataclass
@@ -272,7 +287,7 @@ def oracle_certificate(model: EnvModel, config: OracleCertificateConfig | None =
     """
     from certify.certificates import load_certificate, train_certificate
 
-    config = config or OracleCertificateConfig()
+    config = (config or OracleCertificateConfig()).resolved(model)
     folder = Path(cache_dir) if cache_dir is not None else cache_root()
     stem = f"{model.name}-{config.network}-{config.param}-{config.key(model)[:16]}"
     cert_path, oracle_path = folder / f"{stem}.pt", folder / f"{stem}-oracle.npz"
@@ -292,9 +307,17 @@ def oracle_certificate(model: EnvModel, config: OracleCertificateConfig | None =
         from certify.cover import oracle_cover, train_on_cover
 
         rule = TrainingConfig.from_kwargs(**config.training)  # the cover's filter uses the training's own rule
-        _say(notify, f"planning the oracle cover of training tasks {family.train_indices}")
-        cover = oracle_cover(model, config.cover, episodes=config.episodes, seed=config.seed,
-                             fraction=rule.fraction, slack=rule.slack)
+        # the cover depends on the rule only through the trained pace (1 + slack) f, so certificates of other
+        # parameterizations or rules of the same pace share it (planning it is most of the time)
+        cover_path = folder / f"{model.name}-cover-{cover_key(model, config, rule.fraction, rule.slack)[:16]}.npz"
+        if use_cache and cover_path.is_file():
+            cover = TrajectorySet.load(cover_path)
+        else:
+            _say(notify, f"planning the oracle cover of training tasks {family.train_indices}")
+            cover = oracle_cover(model, config.cover, episodes=config.episodes, seed=config.seed,
+                                 fraction=rule.fraction, slack=rule.slack)
+            folder.mkdir(parents=True, exist_ok=True)
+            cover.save(cover_path)
         _say(notify, f"training the default certificate ({config.network}, {config.param}) on {len(cover)} "
                      "oracle cover trajectories")
         fit = train_on_cover(cover, family, config.network, config.param, config.seed, config.cover.refit,
@@ -325,14 +348,25 @@ def resolve_certificates(model: EnvModel, paths: Sequence[str | os.PathLike] = (
     return [bundle]
 
 
+def default_param(model: EnvModel) -> str:
+    """The parameterization of ``model``'s default certificates (``EnvSpec.certificate``; "structured" for a model
+    without a registered spec)."""
+    from certify.envs import spec_of
+
+    spec = spec_of(model)
+    return spec.certificate if spec is not None else "structured"
+
+
 def agent_certificate(trajectories: TrajectorySet, model: EnvModel, out_path: Path, network: str = "mlp",
-                      param: str = "structured", seed: int = 0) -> CertificateBundle | None:
+                      param: str | None = None, seed: int = 0) -> CertificateBundle | None:
     """The "RL-trained" certificate of the paper: trained on the agent's solving training-task trajectories.
 
-    Saved to ``out_path``. Returns None when the agent solved no training trajectory (nothing to train on).
+    ``param`` None: the environment's (``default_param``), as the oracle-trained one. Saved to ``out_path``.
+    Returns None when the agent solved no training trajectory (nothing to train on).
     """
     from certify.certificates import train_certificate
 
+    param = param or default_param(model)
     family = model.family()
     train = trajectories.select((trajectories.task_index < family.n_train) & trajectories.solved)
     if len(train) == 0:

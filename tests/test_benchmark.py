@@ -59,7 +59,7 @@ def test_quick_benchmark_writes_its_files_and_a_rerun_skips_the_shards(tmp_path,
     assert rows[("ppo_clip_x", "oracle", 0)]["seed_oracle"] != rows[("ppo_clip_x", "oracle", 1)]["seed_oracle"]
     assert rows[("ppo_clip_x", "oracle", 0)]["test_violation_pct"] != rows[("ppo_clip_x", "oracle", 1)][
         "test_violation_pct"]
-    per_env = doc["statistics"]["per_env"]["parking"]["oracle-structured-mlp"]
+    per_env = doc["statistics"]["per_env"]["parking"]["oracle-default-mlp"]
     assert per_env["auroc"]["value"] == pytest.approx(1.0)  # random fails every test task, PPO none
 
     # the same arguments again: every shard is reused, the numbers are the same
@@ -69,7 +69,7 @@ def test_quick_benchmark_writes_its_files_and_a_rerun_skips_the_shards(tmp_path,
     assert [{k: v for k, v in r.items() if k not in TIMING} for r in first] == numbers(result.records)
 
     # a lost shard (as after Ctrl-C) is the only one recomputed, and comes out the same
-    lost = out / "shards" / "parking" / "ppo_clip_x" / "rl-structured-mlp" / "rep-01.json"
+    lost = out / "shards" / "parking" / "ppo_clip_x" / "rl-default-mlp" / "rep-01.json"
     before = json.loads(lost.read_text())
     lost.unlink()
     again = run_benchmark(small_config(out, quick=True))

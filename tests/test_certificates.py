@@ -43,10 +43,15 @@ def test_margin_rule_is_the_documented_horizon_rule():
     x = rule.level(i)
     assert np.all(np.diff(x) < 0) and np.all(x > 0)
     np.testing.assert_allclose(rule.level_gap(i), x - rule.level(i + 1), rtol=1e-12)
-    assert rule.sound and rule.fraction == 1.0  # the sound rule epsV_i = 1 / N_i is the default
-    assert rule.eps(4, 120) == pytest.approx((1 / 5 - 1 / 6) / 120)
-    lenient = MarginRule(fraction=0.25)
+    # the default: epsV_i = 0.05 / N_i with the deadline (sound by the second theorem)
+    assert rule.sound and rule.deadline and rule.fraction == 0.05 and rule.name == "deadline"
+    assert rule.eps(4, 120) == pytest.approx((1 / 5 - 1 / 6) * 0.05 / 120)
+    sound = MarginRule(1.0, deadline=False)
+    assert sound.sound and sound.name == "sound" and sound.eps(4, 120) == pytest.approx((1 / 5 - 1 / 6) / 120)
+    lenient = MarginRule(fraction=0.25, deadline=False)
     assert not lenient.sound and lenient.eps(4, 120) == pytest.approx((1 / 5 - 1 / 6) * 0.25 / 120)
+    assert lenient.name == "lenient" and MarginRule(0.25).sound  # with the deadline any f is sound
+    assert MarginRule.from_dict({"fraction": 1.0}) == sound  # files from before the deadline have none
     assert np.all(rule.eps(i, 80 + 10 * i) > 0)
     for bad in (0.0, -1.0, float("nan"), float("inf"), 5.0):
         with pytest.raises(ValueError):
@@ -176,7 +181,7 @@ def test_cli_train(tmp_path, capsys, train_set):
     assert main(["train", "--trajectories", str(data), "--model", "mlp", "--seed", "0", "--min-steps", "20",
                  "-o", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "structured-mlp" in text and out.is_file()
+    assert "togo-mlp" in text and out.is_file()  # the env's default parameterization (togo on Car-Parking)
     assert load_certificate(out).training["log"]["violations"] == 0
     # bad input: one line, exit 2, nothing written
     bad = TrajectorySet(states=train_set.states[:10], actions=train_set.actions[:9], lengths=[10], task_index=[0],

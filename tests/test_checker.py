@@ -8,6 +8,7 @@ import pytest
 
 from certify.certificates import MarginRule, certificate_sha256, train_certificate
 from certify.cli import main
+from certify.conditions import level_gap
 from certify.policies import ParkingPathFollower, RandomPolicy
 from certify.rollout import rollout
 from certify.trajectories import Trajectory, TrajectorySet
@@ -166,10 +167,12 @@ def test_per_task_counts_match_a_naive_loop(cert, oracle, parking_family, parkin
             a, b = ts.state_offsets[k], ts.state_offsets[k + 1]
             cc, bad = c[a:b], unsafe[a:b]
             goal = tr.goal_mask & ~bad  # an unsafe state is never in the goal
+            n_i = parking_family.horizon(row.index)
             for j in range(tr.n_transitions):
                 if not (goal[j] or goal[j + 1]) or bad[j + 1]:
                     n2 += 1
-                    v2 += cc[j] - cc[j + 1] - cert.eps(row.index) <= 0
+                    late = cc[j + 1] >= 1 / (2 + row.index) + level_gap(row.index) * (1 - (j + 1) / n_i)
+                    v2 += (cc[j] - cc[j + 1] - cert.eps(row.index) <= 0) or (cert.margins.deadline and late)
             n2 += int(bad.sum())  # one absorbing check per visited unsafe state, always violated
             v2 += int(bad.sum())
             all_goal &= bool(goal[-1] and not bad.any())
@@ -195,7 +198,12 @@ def test_counterexample_rows_match_violations_one_to_one(cert, oracle, parking_f
                                   strict=True)))  # the absorbing checks at the crash states
     assert sorted(zip(cx.trajectory[cx.condition == 2].tolist(), cx.t[cx.condition == 2].tolist(), strict=True)) == want
     assert np.all(cx.margin <= 0)
-    np.testing.assert_allclose(cx.cert_value - cx.next_cert_value - cx.eps, cx.margin, atol=1e-15)
+    # the decrease margin, or the deadline's where it is smaller (the default rule checks it)
+    c2 = cx.condition == 2
+    decrease = (cx.cert_value - cx.next_cert_value - cx.eps)[c2]
+    assert np.all(cx.margin[c2] <= decrease + 1e-15)
+    late = int(np.sum(r.deadline2 & r.violated2))  # rows whose margin may be the deadline's
+    assert np.isclose(cx.margin[c2], decrease, atol=1e-15).sum() >= c2.sum() - late
     k, t = int(cx.trajectory[0]), int(cx.t[0])
     np.testing.assert_array_equal(cx.observations[0], ts.states[ts.state_offsets[k] + t])
     np.testing.assert_array_equal(cx.actions[0], ts.actions[ts.action_offsets[k] + t])

@@ -112,5 +112,6 @@ def test_levels_gaps_and_eps_agree_across_array_libraries(i):
     t = torch.tensor([float(i)], dtype=torch.float64)
     assert float(level_gap(t)) == MarginRule.level_gap(i) and float(level(t)) == MarginRule.level(i)
     assert structured_value(0.0, float(i)) == MarginRule.level(i + 1)
-    assert MarginRule().eps(i, 100) == MarginRule.level_gap(i) * (1 / 100)  # the sound default, f = 1
+    assert MarginRule(1.0, deadline=False).eps(i, 100) == MarginRule.level_gap(i) * (1 / 100)  # sound, f = 1
     assert MarginRule(fraction=0.25).eps(i, 100) == MarginRule.level_gap(i) * (0.25 / 100)
+    assert MarginRule().eps(i, 100) == MarginRule.level_gap(i) * (0.05 / 100)  # the default: deadline, f = 0.05

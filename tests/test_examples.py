@@ -13,7 +13,7 @@ def test_python_api_example_runs_from_any_folder(tmp_path):
                           "-o", str(tmp_path / "res")], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     lines = out.stdout.splitlines()
-    assert lines[0].startswith("certificate: structured-mlp")
+    assert lines[0].startswith("certificate: togo-mlp")
     assert sum(line.startswith("task ") for line in lines) == 15  # test tasks 5..19
     assert lines[-1].startswith("test violation %: ")
     report = json.loads((tmp_path / "res" / "report.json").read_text())

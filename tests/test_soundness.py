@@ -16,7 +16,7 @@ from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from certify.certificates import CertificateError, train_certificate  # noqa: E402
-from certify.conditions import DELTA, MarginRule, level_gap, structured_range, top_level  # noqa: E402
+from certify.conditions import DELTA, MarginRule, level_gap, structured_range, structured_value, top_level  # noqa: E402, E501
 from certify.envs import make_model  # noqa: E402
 from certify.policies import scripted_names, scripted_policy  # noqa: E402
 from certify.simulator_rollout import rollout_any  # noqa: E402
@@ -136,8 +136,8 @@ class Table:
 
     kind = "structured-table"
 
-    def __init__(self, table: np.ndarray, fraction: float):
-        self.table, self.margins, self.family = table, MarginRule(fraction), Family()
+    def __init__(self, table: np.ndarray, fraction: float, deadline: bool = False):
+        self.table, self.margins, self.family = table, MarginRule(fraction, deadline), Family()
 
     def check_input(self, ts):
         assert ts.states.shape[0] == self.table.size
@@ -209,3 +209,38 @@ def test_no_in_range_certificate_passes_a_full_horizon_failure(i, data):
         * np.arange(n + 1)  # V falls by 0.3 / N_i per step: 0.3 over the horizon
     lenient = check(Table(creep, 0.25), never_reaching(i, n), fam, unsafe=none)
     assert lenient.count(2) == 0 and lenient.certified.all() and not lenient.sound
+    # the same creep against the deadline rule (any f): flagged, the verdict sound
+    timed = check(Table(creep, 0.25, deadline=True), never_reaching(i, n), fam, unsafe=none)
+    assert timed.sound and timed.count(2) >= 1 and not timed.certified.any() and timed.summary()["deadline_violations"]
+
+
+@given(i=st.integers(0, 50), f=st.floats(0.001, 4.0), data=st.data())
+@settings(max_examples=40, deadline=None)
+def test_deadline_flags_every_full_horizon_failure_whatever_the_margin(i, f, data):
+    """The second theorem: with the deadline, any in-range values (decreasing or not) over N_i + extra steps
+    of a trajectory that never reaches the goal show a violation, for every per-step fraction f, and the
+    verdict is sound; the state at step N_i breaks the deadline itself."""
+    fam = Family()
+    n = fam.horizon(i) + data.draw(st.integers(0, 5))
+    lo, hi = structured_range(np.array([float(i)]))
+    w = np.asarray(data.draw(st.lists(st.floats(0, 1), min_size=n + 1, max_size=n + 1)))
+    values = np.clip(lo[0] + (hi[0] - lo[0]) * w, np.nextafter(lo[0], 1), np.nextafter(hi[0], 0))
+    r = check(Table(values, f, deadline=True), never_reaching(i, n), fam, unsafe=lambda s: np.zeros(len(s), bool))
+    assert r.sound and r.ended.tolist() == ["horizon"] and not r.certified.any()
+    step = fam.horizon(i)  # the transition into s_{N_i} breaks the deadline, whatever C did before
+    assert r.deadline2[r.state2 == step - 1].all()
+
+
+def test_deadline_passes_an_agent_slower_than_the_margin_of_f_1_that_is_on_time():
+    """What the deadline buys: a certificate that gives the start half the horizon (V = 0.5) and falls by
+    0.5 / N_i per step (the agent moves at half the pace it estimates) fails the sound f = 1 rule at every
+    step and passes the deadline rule (f = 0.05) with no violation: V(s_t) = 0.5 (1 - t / N_i) < 1 - t / N_i."""
+    fam, i = Family(), 2
+    n = fam.horizon(i)
+    steps = n - 1
+    ts = never_reaching(i, steps)
+    values = structured_value(0.5 * (1 - np.arange(steps + 1) / n), float(i))
+    none = lambda s: np.zeros(len(s), bool)  # noqa: E731
+    sound = check(Table(values, 1.0), ts, fam, unsafe=none)
+    timed = check(Table(values, 0.05, deadline=True), ts, fam, unsafe=none)
+    assert sound.count(2) == steps and timed.count(2) == 0

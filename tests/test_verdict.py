@@ -67,7 +67,7 @@ def test_ended_and_certified_per_trajectory(mlp, parking, parking_family, follow
     assert v[0].sum() == 0 and v[1, 1] >= 2 and v[2, 1] >= 1  # the crash: the step into it and the absorbing one
     assert v[3].sum() == 0  # the prefix of a clean trajectory has no violation ...
     assert r.certified.tolist() == [True, False, False, False]  # ... but a truncated trajectory is never certified
-    assert r.sound and r.reach_avoid and r.unsafe_known and r.fraction == 1.0
+    assert r.sound and r.reach_avoid and r.unsafe_known and r.fraction == 0.05 and r.deadline
     s = r.summary()
     assert s["certified"] == 1 and s["certified_unsolved"] == 0 and s["sound"]
     assert s["ended"] == {"goal": 1, "unsafe": 1, "horizon": 1, "truncated": 1}
@@ -235,8 +235,12 @@ def test_paper_certificate_gets_the_absorbing_rule_only(train, parking_family, p
 
 def test_training_slack_follows_the_margin_fraction():
     assert [default_slack(f) for f in (0.25, 0.5, 1.0)] == [3.0, 1.0, 0.25]
-    assert TrainingConfig.from_kwargs().slack == 0.25 and TrainingConfig.from_kwargs().fraction == 1.0
-    assert TrainingConfig.from_kwargs(fraction=0.25).slack == 3.0
+    # a deadline rule trains at the sound rule's pace: (1 + slack) f = 1.25 whatever its f
+    assert [(1 + default_slack(f, deadline=True)) * f for f in (0.05, 0.25, 1.0)] == pytest.approx([1.25] * 3)
+    default = TrainingConfig.from_kwargs()
+    assert default.fraction == 0.05 and default.deadline and default.slack == pytest.approx(24.0)
+    assert TrainingConfig.from_kwargs(fraction=1.0, deadline=False).slack == 0.25
+    assert TrainingConfig.from_kwargs(fraction=0.25, deadline=False).slack == 3.0
     assert TrainingConfig.from_kwargs(fraction=0.25, slack=1.0).slack == 1.0
     with pytest.raises(ValueError):
         TrainingConfig.from_kwargs(fraction=0.0)
@@ -249,8 +253,12 @@ def test_cli_train_margin_options(train, tmp_path, capsys):
     assert main(base + ["--margin", "lenient", "-o", str(tmp_path / "l.pt")]) == 0
     assert load_certificate(tmp_path / "l.pt").margins.fraction == 0.25
     assert "not sound" in capsys.readouterr().out
-    assert main(base + ["--fraction", "0.5", "-o", str(tmp_path / "h.pt")]) == 0
+    assert main(base + ["--margin", "sound", "--fraction", "0.5", "-o", str(tmp_path / "h.pt")]) == 0
     assert load_certificate(tmp_path / "h.pt").training["config"]["slack"] == 1.0
+    assert main(base + ["-o", str(tmp_path / "d.pt")]) == 0  # the default: the deadline rule
+    d = load_certificate(tmp_path / "d.pt").margins
+    assert d.deadline and d.fraction == 0.05 and d.sound
+    assert "margin deadline" in capsys.readouterr().out
     capsys.readouterr()
     for argv in (["--margin", "strict"], ["--fraction", "0"], ["--fraction", "nan"]):
         assert main(base + argv + ["-o", str(tmp_path / "x.pt")]) == 2

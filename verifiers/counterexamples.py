@@ -7,7 +7,8 @@ environment state s_j, the action a_j, the state s_{j+1}) plus ``agent``,
 ``next_cert_value``, ``margin``, ``eps`` and ``trajectory`` (index in the set):
 
 - condition 2: the transition (s_j, a_j, s_{j+1}) of task i, margin
-  C(s_j) - C(s_{j+1}) - eps_i;
+  C(s_j) - C(s_{j+1}) - eps_i, or, where the rule checks the deadline and it is
+  smaller, the deadline margin of s_{j+1} (``certify.conditions.deadline_margin``);
 - condition 3: observation = last state of the task-i trajectory, next
   observation = first state of the task-(i+1) trajectory (no action: NaN),
   task_index i+1, t = 0, margin C(last, i) - C(first, i+1), eps 0;

@@ -42,10 +42,16 @@ visited an unsafe state), "goal" (its last state is in G_i and it never was
 unsafe), "horizon" (it ran at least N_i transitions without either), "truncated"
 (anything else: cut short by whoever produced the set); ``certified`` is complete
 (not truncated) and zero violations of conditions 1-3, absorbing checks included.
-A truncated trajectory is never certified. With a sound rule (f >= 1, structured,
-reach-avoid: ``sound`` in the summary) a certified trajectory provably solved its
-task (the theorem in ``certify.conditions``); with f < 1 it may have run its whole
-horizon without reaching the goal.
+A truncated trajectory is never certified. With a sound rule (f >= 1, or the
+deadline; structured, reach-avoid: ``sound`` in the summary) a certified trajectory
+provably solved its task (the theorems in ``certify.conditions``); with f < 1 and no
+deadline it may have run its whole horizon without reaching the goal.
+
+The deadline (rules with ``MarginRule.deadline``, the default "deadline" preset):
+a checked transition (s_j, s_{j+1}) of task i also needs C(s_{j+1}, i) below
+x_{i+1} + (x_i - x_{i+1})(1 - (j + 1) / N_i), and its condition-2 margin is the
+smaller of its decrease margin and this one; ``deadline2`` marks the transitions
+that break the deadline (``summary["deadline_violations"]``).
 
 Violation % of a task (or trajectory) = violations of conditions 2 and 3 /
 checks of conditions 2 and 3 (absorbing checks included); N_pi (the paper's
@@ -83,6 +89,7 @@ from certify.certificates.models import Certificate, CertificateError
 from certify.conditions import (
     boundary_margin,
     boundary_pairs,
+    deadline_margin,
     decrease_margin,
     decrease_transitions,
     effective_goal,
@@ -186,9 +193,11 @@ class CheckResult:
         horizon: N_i of every trajectory's task.
         reach_avoid: whether the reach-avoid view was on (not ``plain``).
         unsafe_known: whether an unsafe-set predicate was known.
-        sound: whether the theorem of ``certify.conditions`` applies (structured, reach-avoid with a known
+        sound: whether a theorem of ``certify.conditions`` applies (structured, reach-avoid with a known
             unsafe set, epsV_i >= 1/N_i on every task checked).
         fraction: the margin rule's f, where the certificate has a rule.
+        deadline: whether the rule's deadline was checked (``MarginRule.deadline``, structured certificates).
+        deadline2: which recorded transitions break the deadline (a part of their condition-2 violation).
         tasks: per-task results, by increasing index.
     """
 
@@ -218,6 +227,8 @@ class CheckResult:
     unsafe_known: bool = False
     sound: bool = False
     fraction: float | None = None
+    deadline: bool = False
+    deadline2: np.ndarray | None = field(default=None, repr=False)
     splits: dict[int, str] = field(default_factory=dict, repr=False)
     tasks: list[TaskCheck] = field(default_factory=list)
 
@@ -358,6 +369,8 @@ class CheckResult:
             "reach_avoid": self.reach_avoid,
             "unsafe_set": self.unsafe_known,
             "margin_fraction": self.fraction,
+            "deadline": self.deadline,
+            "deadline_violations": int(np.sum(self.deadline2)) if self.deadline2 is not None else 0,
             "violations": self.n_violations,
             "violations_by_condition": {f"condition_{c}": self.count(c) for c in CONDITIONS},
             "transitions": self.n_checks,
@@ -449,6 +462,15 @@ def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFa
     eps_traj = cert.eps_of(ts.task_index)
     eps2 = eps_traj[traj2]  # per trajectory, then per transition
     margin2 = np.where(checked2, decrease_margin(values[state2], values[state2 + 1], eps2), np.nan)
+    horizon = _per_trajectory(family.horizon, ts.task_index)
+    rule = getattr(cert, "margins", None)
+    deadline = bool(getattr(rule, "deadline", False)) and structured  # it reads C against the level range
+    deadline2 = None
+    if deadline:
+        step = (state2 + 1 - ts.state_offsets[traj2]).astype(np.float64)  # t of s_{j+1}
+        dl = deadline_margin(values[state2 + 1], ts.task_index[traj2].astype(np.float64), step, horizon[traj2])
+        deadline2 = checked2 & violated(dl)
+        margin2 = np.where(checked2, np.minimum(margin2, dl), np.nan)
     if has_top and structured:
         into = unsafe_mask[state2 + 1]
         if not np.all(violated(margin2[into])):  # implied by the bounds; asserted like them
@@ -466,16 +488,14 @@ def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFa
     at = values[absorbed_state]
     margin_absorbed = decrease_margin(at, at, eps_traj[absorbed])  # the absorbing step (s, s)
 
-    horizon = _per_trajectory(family.horizon, ts.task_index)
     so = ts.state_offsets
     goal = effective_goal(ts, unsafe_mask)
     visited_unsafe = np.bincount(traj_of_state[unsafe_mask], minlength=len(ts)) > 0
     ended = np.where(visited_unsafe, "unsafe",
                      np.where(goal[so[1:] - 1] if len(ts) else np.zeros(0, bool), "goal",
                               np.where(ts.lengths - 1 >= horizon, "horizon", "truncated"))).astype(object)
-    rule = getattr(cert, "margins", None)
     sound = bool(reach_avoid and predicate is not None and structured and has_top
-                 and sound_margins(eps_traj, level_gap(ts.task_index.astype(np.float64)), horizon))
+                 and (deadline or sound_margins(eps_traj, level_gap(ts.task_index.astype(np.float64)), horizon)))
 
     result = CheckResult(ts=ts, certificate_kind=cert.kind, threshold=float(threshold), values=values,
                          violated1=violated1, state2=state2, traj2=traj2, checked2=checked2, eps2=eps2,
@@ -483,7 +503,8 @@ def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFa
                          episode=episode, absorbed=absorbed, absorbed_state=absorbed_state,
                          margin_absorbed=margin_absorbed, unsafe=unsafe_mask, ended=ended, horizon=horizon,
                          reach_avoid=reach_avoid, unsafe_known=predicate is not None, sound=sound,
-                         fraction=None if rule is None else float(rule.fraction),
+                         fraction=None if rule is None else float(rule.fraction), deadline=deadline,
+                         deadline2=deadline2,
                          splits={int(i): family.split(int(i)) for i in np.unique(ts.task_index)})
     result.tasks = per_task(result, family)
     if structured and (result.count(1) or result.count(3)):

@@ -33,7 +33,8 @@ class BenchmarkConfig:
         agents: agent specs (``certify.agents.load_agent`` forms, or ``shipped:NAME``); empty: each env's
             ``default_agents``. A spec is used on every env it fits (spaces, or the env its zip names).
         repetitions, episodes, oracle_episodes: repetitions; rollouts per task; oracle plans per training task.
-        certificate_kinds: "PARAM-NETWORK" kinds (structured-mlp, structured-lstm, paper-mlp, paper-lstm).
+        certificate_kinds: "PARAM-NETWORK" kinds (default-mlp: the environment's own parameterization, togo on
+            Car-Parking, structured elsewhere; structured-mlp, togo-mlp, structured-lstm, paper-mlp, paper-lstm).
         sources: certificate sources (``SOURCES``).
         tasks: task range rolled out on each env (e.g. "0-7"; indices past an env's family are dropped);
             default: all tasks.
@@ -53,7 +54,7 @@ class BenchmarkConfig:
     repetitions: int | None = None
     episodes: int | None = None
     oracle_episodes: int | None = None
-    certificate_kinds: tuple[str, ...] = ("structured-mlp",)
+    certificate_kinds: tuple[str, ...] = ("default-mlp",)
     sources: tuple[str, ...] = SOURCES
     tasks: str | None = None
     planner: str = "casadi"
@@ -96,13 +97,22 @@ class BenchmarkConfig:
                 "seed": self.seed}
 
 
+KIND_PARAMS = ("default", "structured", "togo", "paper")
+"""PARAM of a certificate kind: "default" is each environment's own (``EnvSpec.certificate``)."""
+
+
 def split_kind(kind: str) -> tuple[str, str]:
     """"structured-mlp" -> ("structured", "mlp"); ``CertifyError`` naming the choices otherwise."""
     param, sep, network = kind.partition("-")
-    if not sep or param not in ("structured", "paper") or network not in ("mlp", "lstm"):
-        raise CertifyError(f"unknown certificate kind {kind!r}; choose PARAM-NETWORK with PARAM structured or paper "
-                           "and NETWORK mlp or lstm (e.g. structured-mlp)")
+    if not sep or param not in KIND_PARAMS or network not in ("mlp", "lstm"):
+        raise CertifyError(f"unknown certificate kind {kind!r}; choose PARAM-NETWORK with PARAM "
+                           f"{', '.join(KIND_PARAMS)} and NETWORK mlp or lstm (e.g. default-mlp)")
     return param, network
+
+
+def kind_param(param: str) -> str | None:
+    """The parameterization a kind's PARAM asks for (None: the environment's default)."""
+    return None if param == "default" else param
 
 
 def repetition_seeds(seed: int, repetition: int) -> dict[str, int]:

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from certify.benchmark.agents import AgentEntry
-from certify.benchmark.config import split_kind
+from certify.benchmark.config import kind_param, split_kind
 from certify.benchmark.records import Record, shard_path
 
 
@@ -52,7 +52,7 @@ def _oracle_config(unit: OracleUnit):
 
     param, network = split_kind(unit.kind)
     return OracleCertificateConfig(planner=unit.planner, episodes=unit.oracle_episodes, seed=unit.seeds["oracle"],
-                                   network=network, param=param)
+                                   network=network, param=kind_param(param))
 
 
 def oracle_dir(out: Path, env: str, rep: int) -> Path:
@@ -124,7 +124,7 @@ def run_agent_unit(unit: AgentUnit) -> list[dict]:
             cert_path = Path(unit.oracle[kind])
             cert = load_certificate_file(cert_path)
         else:
-            bundle = agent_certificate(ts, model, base / f"rl-{kind}.pt", network=network, param=param,
+            bundle = agent_certificate(ts, model, base / f"rl-{kind}.pt", network=network, param=kind_param(param),
                                        seed=unit.seeds["certificate"])
             cert, cert_path = (None, None) if bundle is None else (bundle.certificate, bundle.path)
         common = dict(env=e.env, agent=e.name, agent_spec=e.spec, agent_sha256=e.sha256, source=source, kind=kind,

@@ -9,6 +9,14 @@ when ``use_index`` is set: the ``paper`` parameterization needs it (its C must
 tell the tasks apart to decrease across task boundaries), the ``structured`` one
 does not when relative coordinates exist (its levels x_i carry the task). The
 features are z-scored with a mean and a scale fitted on the training states.
+
+``goal_centred`` (the ``togo`` parameterization's inputs): the state minus the
+centre of task i's goal region (angular coordinates wrapped), unscaled. A
+time-to-go is a function of these physical coordinates for every task, seen or
+unseen (a far Car-Parking start is a longer cruise, then the same manoeuvre),
+where the scaled relative coordinates compress the final manoeuvre of a far
+task into a region of the training data that means something else (measured:
+``docs/research.md`` section 6).
 """
 
 from __future__ import annotations
@@ -18,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from certify.errors import InvalidValueError
-from certify.tasks import TaskFamily
+from certify.tasks import TaskFamily, wrap_angle
 
 
 def task_runs(task_of_state: np.ndarray) -> list[tuple[int, int, int]]:
@@ -32,12 +40,25 @@ def task_runs(task_of_state: np.ndarray) -> list[tuple[int, int, int]]:
     return [(int(a), int(b), int(task_of_state[a])) for a, b in zip(starts, stops, strict=True)]
 
 
+def goal_centred(states: np.ndarray, goal) -> np.ndarray:
+    """``states`` minus the centre of the goal region ``goal`` (a ``BoxRegion``), its angular dims wrapped."""
+    out = np.asarray(states, dtype=np.float64) - np.asarray(goal.center, dtype=np.float64)
+    for k in goal.angular:
+        out[..., k] = wrap_angle(out[..., k])
+    return out
+
+
 def raw_features(states: np.ndarray, task_of_state: np.ndarray, family: TaskFamily,
-                 use_relative: bool, use_index: bool) -> np.ndarray:
-    """Unnormalized inputs (n, d [+1]) for states of the given tasks (float64)."""
+                 use_relative: bool, use_index: bool, centred: bool = False) -> np.ndarray:
+    """Unnormalized inputs (n, d [+1]) for states of the given tasks (float64); ``centred``: goal-centred
+    coordinates (``goal_centred``) instead of the relative ones."""
     states = np.asarray(states, dtype=np.float64)
     task_of_state = np.asarray(task_of_state, dtype=np.int64).reshape(-1)
-    if use_relative and family.relative is not None:
+    if centred:
+        out = np.empty_like(states)
+        for a, b, i in task_runs(task_of_state):
+            out[a:b] = goal_centred(states[a:b], family.task(i).goal)
+    elif use_relative and family.relative is not None:
         out = np.empty_like(states)
         for a, b, i in task_runs(task_of_state):
             out[a:b] = family.to_relative(states[a:b], i)
@@ -57,6 +78,7 @@ class FeatureMap:
     use_index: bool
     mean: tuple[float, ...]
     scale: tuple[float, ...]
+    goal_centred: bool = False
 
     @property
     def input_dim(self) -> int:
@@ -64,14 +86,15 @@ class FeatureMap:
 
     @classmethod
     def fit(cls, states: np.ndarray, task_of_state: np.ndarray, family: TaskFamily,
-            use_relative: bool = True, use_index: bool = False) -> FeatureMap:
+            use_relative: bool = True, use_index: bool = False, goal_centred: bool = False) -> FeatureMap:
         """Fit the z-score on the given (training) states; constant features keep scale 1."""
-        raw = raw_features(states, task_of_state, family, use_relative, use_index)
+        raw = raw_features(states, task_of_state, family, use_relative, use_index, goal_centred)
         mean = raw.mean(axis=0)
         scale = raw.std(axis=0)
         scale = np.where(scale > 1e-8, scale, 1.0)
-        return cls(int(np.asarray(states).shape[1]), bool(use_relative and family.relative is not None),
-                   bool(use_index), tuple(mean.tolist()), tuple(scale.tolist()))
+        return cls(int(np.asarray(states).shape[1]),
+                   bool(use_relative and family.relative is not None and not goal_centred),
+                   bool(use_index), tuple(mean.tolist()), tuple(scale.tolist()), bool(goal_centred))
 
     def __call__(self, states: np.ndarray, task_of_state: np.ndarray, family: TaskFamily) -> np.ndarray:
         """Normalized inputs, float32 (n, input_dim)."""
@@ -79,7 +102,7 @@ class FeatureMap:
         if states.ndim != 2 or states.shape[1] != self.state_dim:
             raise InvalidValueError(f"the certificate expects states of dimension {self.state_dim}, "
                                     f"got an array of shape {states.shape}")
-        raw = raw_features(states, task_of_state, family, self.use_relative, self.use_index)
+        raw = raw_features(states, task_of_state, family, self.use_relative, self.use_index, self.goal_centred)
         if np.may_share_memory(raw, states):
             raw = raw - np.asarray(self.mean)  # never modify the caller's states
         else:
@@ -89,9 +112,10 @@ class FeatureMap:
 
     def to_dict(self) -> dict:
         return {"state_dim": self.state_dim, "use_relative": self.use_relative, "use_index": self.use_index,
-                "mean": list(self.mean), "scale": list(self.scale)}
+                "mean": list(self.mean), "scale": list(self.scale), "goal_centred": self.goal_centred}
 
     @classmethod
     def from_dict(cls, d: dict) -> FeatureMap:
         return cls(int(d["state_dim"]), bool(d["use_relative"]), bool(d["use_index"]),
-                   tuple(float(x) for x in d["mean"]), tuple(float(x) for x in d["scale"]))
+                   tuple(float(x) for x in d["mean"]), tuple(float(x) for x in d["scale"]),
+                   bool(d.get("goal_centred", False)))

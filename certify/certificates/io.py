@@ -40,6 +40,8 @@ def header_of(cert: Any) -> dict:
     sizes = {"input_dim": cert.features.input_dim, "hidden": hidden, "layers": layers}
     if getattr(net, "readout", None):
         sizes["readout"] = net.readout
+    if getattr(net, "activation", "tanh") != "tanh":  # files of tanh MLPs stay as they were
+        sizes["activation"] = net.activation
     return {
         "format": FORMAT,
         "version": VERSION,

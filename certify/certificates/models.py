@@ -17,6 +17,19 @@ Parameterizations (``PARAMETERIZATIONS``):
   remaining fraction (l_i - j) / l_i of the trajectory. Training never sees the
   lift: a certificate is trained on trajectories that solve their tasks, whose
   states are all safe.
+- ``togo`` (time-to-go; the default of Car-Parking's certificate): the same levels,
+  lift and bounds as ``structured`` (a structured certificate in every respect the
+  checker and the theorems use), with V(s, i) = delta + (1 - 2 delta) min(1, g(s) / N_i)
+  where g(s) = 10 softplus(net) >= 0 is a time-to-go in steps over goal-centred
+  coordinates (``FeatureMap.goal_centred``: the state minus the centre of G_i, not
+  scaled) by a ReLU MLP. g is one function for every task: a far start is a longer
+  way to the same goal, and a ReLU network extrapolates linearly along it; the task
+  enters only through N_i. Condition 2 is then "g drops by f steps" and the deadline
+  "g(s_t) < N_i - t": the certificate's own estimate of the time left must fit the
+  horizon. Why (``docs/research.md`` section 6): with ``structured`` over Car-Parking's
+  scaled relative coordinates, every far test task's final manoeuvre lands where the
+  training data's V is high, and C rose by up to 15 / N_i per step there for the oracle
+  and every agent alike (12-28 % violations, 70-100 % of solved trajectories flagged).
 - ``paper``: a free C(s, i) = softplus(net) >= 0 over (relative state, task
   index), trained on conditions 2 and 3 with the paper's hinge loss, for
   reproduction. It has no top level: its reach-avoid view is the checker's
@@ -88,9 +101,10 @@ class Parameterization(Protocol):
         """Whether the network needs the task index as an input feature."""
 
     def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule,
-                  unsafe: torch.Tensor | None = None) -> torch.Tensor:
+                  unsafe: torch.Tensor | None = None, horizon: torch.Tensor | None = None) -> torch.Tensor:
         """C(s, i) from the network output ``out`` and the per-state task index ``task`` (``unsafe``: the
-        reach-avoid lift's mask, where the parameterization has a top level)."""
+        reach-avoid lift's mask, where the parameterization has a top level; ``horizon``: N_i per state, for
+        the parameterizations that read it, ``needs_horizon``)."""
 
     def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
         """Per-task divisor of the hinge terms (so tasks weigh alike in the loss)."""
@@ -110,6 +124,10 @@ class Structured:
     name: str = "structured"
     by_construction: tuple[int, ...] = (1, 3)
 
+    needs_horizon: bool = False
+    goal_centred: bool = False
+    activation: str = "tanh"
+
     def uses_index(self, family: TaskFamily) -> bool:
         return family.relative is None
 
@@ -117,7 +135,7 @@ class Structured:
         return DELTA + (1.0 - 2.0 * DELTA) * torch.sigmoid(out)
 
     def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule,
-                  unsafe: torch.Tensor | None = None) -> torch.Tensor:
+                  unsafe: torch.Tensor | None = None, horizon: torch.Tensor | None = None) -> torch.Tensor:
         # the levels are the rule's (certify.conditions); the rule has no other say in C
         return structured_value(self.progress(out), task.to(out.dtype),
                                 None if unsafe is None else unsafe.to(out.dtype))
@@ -125,7 +143,7 @@ class Structured:
     def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
         return np.asarray(rule.level_gap(task), dtype=np.float64)
 
-    def head(self, i: int) -> list[nn.Module]:
+    def head(self, i: int, horizon: int | None = None) -> list[nn.Module]:
         # sigmoid, then V's squeeze and the levels folded into one affine map
         gap = level_gap(float(i))
         low = structured_value(0.0, float(i))
@@ -138,22 +156,63 @@ class Structured:
         return top_level(task_index)
 
 
+TOGO_UNIT = 10.0
+"""Steps per unit of softplus output in the ``togo`` time-to-go (so a freshly initialized net starts near
+the scale of the horizons, tens to hundreds of steps)."""
+
+
+@dataclass(frozen=True)
+class TimeToGo(Structured):
+    """``togo``: V = delta + (1 - 2 delta) min(1, g / N_i), g = TOGO_UNIT softplus(net) (module docstring)."""
+
+    name: str = "togo"
+    needs_horizon: bool = True
+    goal_centred: bool = True
+    activation: str = "relu"
+
+    def uses_index(self, family: TaskFamily) -> bool:
+        return False  # the goal-centred coordinates and N_i carry the task
+
+    def time_to_go(self, out: torch.Tensor) -> torch.Tensor:
+        return TOGO_UNIT * nn.functional.softplus(out)
+
+    def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule,
+                  unsafe: torch.Tensor | None = None, horizon: torch.Tensor | None = None) -> torch.Tensor:
+        if horizon is None:
+            raise CertificateError("a togo certificate needs the task horizons N_i to evaluate")
+        share = torch.clamp(self.time_to_go(out) / horizon.to(out.dtype), max=1.0)
+        return structured_value(DELTA + (1.0 - 2.0 * DELTA) * share, task.to(out.dtype),
+                                None if unsafe is None else unsafe.to(out.dtype))
+
+    def head(self, i: int, horizon: int | None = None) -> list[nn.Module]:
+        if horizon is None:
+            raise CertificateError("a togo certificate's head needs the task horizon N_i")
+        gap = level_gap(float(i))
+        low = structured_value(0.0, float(i))
+        # g / N_i, then min(1, y) = 1 - relu(1 - y), then V's squeeze and the levels in one affine map
+        return [nn.Softplus(), ElementwiseAffine([-TOGO_UNIT / float(horizon)], [1.0]), nn.ReLU(),
+                ElementwiseAffine([-gap * (1.0 - 2.0 * DELTA)], [low + gap * DELTA + gap * (1.0 - 2.0 * DELTA)])]
+
+
 @dataclass(frozen=True)
 class Paper:
     name: str = "paper"
     by_construction: tuple[int, ...] = (1,)
+    needs_horizon: bool = False
+    goal_centred: bool = False
+    activation: str = "tanh"
 
     def uses_index(self, family: TaskFamily) -> bool:
         return True
 
     def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule,
-                  unsafe: torch.Tensor | None = None) -> torch.Tensor:
+                  unsafe: torch.Tensor | None = None, horizon: torch.Tensor | None = None) -> torch.Tensor:
         return nn.functional.softplus(out)  # no top level: the lift does not apply
 
     def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
         return np.ones(np.shape(task), dtype=np.float64)
 
-    def head(self, i: int) -> list[nn.Module]:
+    def head(self, i: int, horizon: int | None = None) -> list[nn.Module]:
         return [nn.Softplus()]
 
     def value_range(self, task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -163,7 +222,7 @@ class Paper:
         return None
 
 
-PARAMETERIZATIONS: dict[str, Parameterization] = {"structured": Structured(), "paper": Paper()}
+PARAMETERIZATIONS: dict[str, Parameterization] = {"structured": Structured(), "togo": TimeToGo(), "paper": Paper()}
 
 
 def parameterization(name: str) -> Parameterization:
@@ -294,9 +353,19 @@ class Certificate:
         the mask, else the certificate's own ``unsafe_set``); ``reach_avoid=False``: plain Definition 3.2.
         """
         out = self.network_outputs(ts, feed).to(torch.float64)
-        task = torch.from_numpy(np.repeat(ts.task_index, ts.lengths))
+        task_of_state = np.repeat(ts.task_index, ts.lengths)
         lift = self._lift(ts.states, reach_avoid, unsafe)
-        return self.parameterization.transform(out, task, self.margins, lift).numpy()
+        return self.parameterization.transform(out, torch.from_numpy(task_of_state), self.margins, lift,
+                                               self.horizons(task_of_state)).numpy()
+
+    def horizons(self, task_of_state: np.ndarray) -> torch.Tensor | None:
+        """N_i per state (float64) where the parameterization reads it, else None."""
+        if not getattr(self.parameterization, "needs_horizon", False):
+            return None
+        task_of_state = np.asarray(task_of_state, dtype=np.int64).reshape(-1)
+        uniq, inv = np.unique(task_of_state, return_inverse=True)
+        n = np.array([float(self.family.horizon(int(i))) for i in uniq], dtype=np.float64)
+        return torch.from_numpy(n[inv.reshape(-1)] if uniq.size else np.zeros(0))
 
     def values_at(self, states: np.ndarray, task_index: int | np.ndarray, *, reach_avoid: bool = True,
                   unsafe: np.ndarray | None = None) -> np.ndarray:
@@ -312,7 +381,8 @@ class Certificate:
             out = self.network(x).to(torch.float64)
         lift = self._lift(states, reach_avoid, unsafe)
         vals = self.parameterization.transform(out, torch.from_numpy(task[order].copy()), self.margins,
-                                               None if lift is None else lift[torch.from_numpy(order)]).numpy()
+                                               None if lift is None else lift[torch.from_numpy(order)],
+                                               self.horizons(task[order])).numpy()
         res = np.empty_like(vals)
         res[order] = vals
         return res
@@ -326,7 +396,7 @@ class Certificate:
 
         def fn(states: np.ndarray) -> np.ndarray:
             raw = raw_features(states, np.full(len(states), i, dtype=np.int64), family,
-                               features.use_relative, features.use_index)
+                               features.use_relative, features.use_index, features.goal_centred)
             return (raw - mean) / scale
         return fn
 
@@ -336,7 +406,7 @@ class Certificate:
         if getattr(self.network, "sequential", False) or not hasattr(self.network, "body"):
             raise InvalidValueError(f"region verification covers MLP certificates only (a {self.kind} certificate's "
                                     "value depends on the states before it in its sequence)")
-        return [*self.network.body, *self.parameterization.head(int(i))]
+        return [*self.network.body, *self.parameterization.head(int(i), int(self.family.horizon(int(i))))]
 
     # --- files ------------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:

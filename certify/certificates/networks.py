@@ -66,17 +66,26 @@ class QuadraticFeatures(nn.Module):
         return torch.cat([torch.ones_like(z[..., :1]), z, torch.stack(prods, -1)], -1)
 
 
+ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
+"""The MLP's hidden activations: tanh (the default of ``structured``), ReLU (``togo``: a ReLU network is
+piecewise linear and extrapolates linearly, as a time-to-go does along a longer cruise)."""
+
+
 class MLPNet(nn.Module):
-    """tanh MLP: input_dim -> hidden x layers -> 1."""
+    """MLP: input_dim -> hidden x layers -> 1, tanh or ReLU (``ACTIVATIONS``)."""
 
     sequential = False
 
-    def __init__(self, input_dim: int, hidden: int = 64, layers: int = 2):
+    def __init__(self, input_dim: int, hidden: int = 64, layers: int = 2, activation: str = "tanh"):
         super().__init__()
+        if activation not in ACTIVATIONS:
+            raise UnknownNameError(f"unknown MLP activation {activation!r}; choose one of: "
+                                   f"{', '.join(sorted(ACTIVATIONS))}")
+        self.activation = activation
         dims = [input_dim] + [hidden] * layers
         mods: list[nn.Module] = []
         for a, b in zip(dims[:-1], dims[1:], strict=True):
-            mods += [nn.Linear(a, b), nn.Tanh()]
+            mods += [nn.Linear(a, b), ACTIVATIONS[activation]()]
         mods.append(nn.Linear(dims[-1], 1))
         self.body = nn.Sequential(*mods)
 
@@ -138,10 +147,13 @@ def network_spec(name: str) -> NetworkSpec:
 
 
 def build_network(name: str, input_dim: int, hidden: int | None = None, layers: int | None = None,
-                  readout: str | None = None) -> nn.Module:
-    """A network of kind ``name``; ``readout`` (LSTM only, ``READOUTS``; default "context")."""
+                  readout: str | None = None, activation: str | None = None) -> nn.Module:
+    """A network of kind ``name``; ``readout`` (LSTM only, ``READOUTS``; default "context"), ``activation``
+    (MLP only, ``ACTIVATIONS``; default "tanh")."""
     spec = network_spec(name)
     extra = {} if readout is None or not spec.factory.sequential else {"readout": readout}
+    if activation is not None and not spec.factory.sequential:
+        extra["activation"] = activation
     return spec.factory(input_dim, hidden=hidden or spec.hidden, layers=layers or spec.layers, **extra)
 
 

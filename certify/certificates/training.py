@@ -26,6 +26,7 @@ counting (``count_training_violations``) at the required margin eps_i.
 
 from __future__ import annotations
 
+import math
 import time
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
@@ -37,10 +38,13 @@ from certify.certificates.features import FeatureMap
 from certify.certificates.models import Certificate, CertificateError, parameterization
 from certify.certificates.networks import build_network, network_spec, sequence_layouts
 from certify.conditions import (
+    DEADLINE_PRESETS,
+    DEFAULT_MARGIN,
     MARGIN_PRESETS,
     MarginRule,
     boundary_margin,
     boundary_pairs,
+    deadline_margin,
     decrease_margin,
     decrease_transitions,
     default_slack,
@@ -70,7 +74,15 @@ class TrainingConfig:
             the S-curve is compressed in relative x, slack 3 0-0.2 %), but the trained drop of V over an oracle
             trajectory of l transitions, (1 + slack) f l / N_i, must stay below 1.
         stop_margin: stop once every training margin C_j - C_{j+1} - eps_i exceeds stop_margin * eps_i.
-        fraction: f of the margin rule epsV_i = f / N_i (default 1, "sound"; 0.25 is "lenient").
+        fraction: f of the margin rule epsV_i = f / N_i (default 0.05 with the deadline, the "deadline" preset;
+            1 is "sound", 0.25 "lenient": ``certify.conditions.MARGIN_PRESETS``).
+        deadline: whether the rule checks the deadline (default True; ``certify.conditions.deadline_margin``);
+            the training hinge then asks it of every training transition with the same slack as condition 2.
+        tight: weight of the mean of V / N_i in the loss (default: 0.01 for ``togo``, else 0): the hinge only bounds
+            V's drops from below, so without it V may sit higher than the time-to-go the data implies, and a
+            deadline read from a V that is too high flags agents that are on time (Car-Parking ``togo``:
+            the oracle's own test trajectories went from 12.5 % flagged to none with it).
+        activation: the MLP's hidden activation (default: the parameterization's, tanh or ReLU for ``togo``).
         feed: LSTM feeding, "single" (each trajectory alone, default) or "concatenated" (the paper's).
         readout: LSTM read-out, "context" (C a function of the state given the start and the task: stall-proof)
             or "recurrent" (the paper's); default (None): "recurrent" with the concatenated feed, else "context".
@@ -86,7 +98,10 @@ class TrainingConfig:
     max_steps: int = 5000
     slack: float | None = None
     stop_margin: float = 0.1
-    fraction: float = MARGIN_PRESETS["sound"]
+    fraction: float = MARGIN_PRESETS[DEFAULT_MARGIN]
+    deadline: bool = DEFAULT_MARGIN in DEADLINE_PRESETS
+    tight: float | None = None
+    activation: str | None = None
     feed: str = "single"
     readout: str | None = None
     threads: int = 1
@@ -97,9 +112,11 @@ class TrainingConfig:
         if cfg.min_steps < 0 or cfg.max_steps < 1 or cfg.min_steps > cfg.max_steps:
             raise InvalidValueError(f"need 0 <= min_steps <= max_steps, max_steps >= 1; got {cfg.min_steps}, "
                                     f"{cfg.max_steps}")
-        MarginRule(cfg.fraction)  # refuses a fraction outside the rule's range
+        MarginRule(cfg.fraction, cfg.deadline)  # refuses a fraction outside the rule's range
         if cfg.slack is None:
-            cfg = replace(cfg, slack=default_slack(cfg.fraction))
+            cfg = replace(cfg, slack=default_slack(cfg.fraction, cfg.deadline))
+        if cfg.tight is not None and not (math.isfinite(cfg.tight) and cfg.tight >= 0):
+            raise InvalidValueError(f"tight must be a non-negative number, got {cfg.tight}")
         if cfg.readout is None:
             cfg = replace(cfg, readout="recurrent" if cfg.feed == "concatenated" else "context")
         if cfg.slack < 0 or cfg.stop_margin < 0:
@@ -220,12 +237,14 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
     spec = network_spec(model)
     par = parameterization(param)
     refuse_unsolved(ts)
-    rule = MarginRule(cfg.fraction)
+    rule = MarginRule(cfg.fraction, cfg.deadline)
     task_of_state = np.repeat(ts.task_index, ts.lengths)
-    fmap = FeatureMap.fit(ts.states, task_of_state, family, use_relative=True, use_index=par.uses_index(family))
+    fmap = FeatureMap.fit(ts.states, task_of_state, family, use_relative=True, use_index=par.uses_index(family),
+                          goal_centred=par.goal_centred)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        net = build_network(model, fmap.input_dim, cfg.hidden, cfg.layers, cfg.readout)
+        net = build_network(model, fmap.input_dim, cfg.hidden, cfg.layers, cfg.readout,
+                            cfg.activation or par.activation)
     meta = ts.meta or {}
     cert = Certificate(net, model, param, fmap, rule, family, feed=cfg.feed, env=meta.get("env"),
                        family_params=dict(meta.get("params") or {}))
@@ -236,6 +255,12 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
     tr_task = ts.task_index[traj]
     eps2 = cert.eps_of(tr_task)
     w2 = par.loss_scale(tr_task, rule)
+    # the calibrated slope needs a level range (structured): the paper's C has no range to span
+    ranged = par.value_range(np.zeros(1, np.int64)) is not None
+    deadline = rule.deadline and ranged  # the deadline reads C against the level range
+    step2 = (first + 1 - ts.state_offsets[traj]).astype(np.float64)  # t of s_{j+1}
+    horizon2 = np.array([float(family.horizon(int(i))) for i in tr_task], dtype=np.float64)
+    tight = (cfg.tight if cfg.tight is not None else (0.01 if par.name == "togo" else 0.0)) if ranged else 0.0
     if 3 in par.by_construction:
         last3, first3 = np.zeros(0, np.int64), np.zeros(0, np.int64)
     else:
@@ -249,6 +274,13 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
     task_t = torch.from_numpy(task_of_state)
     t_first, t_next = torch.from_numpy(first), torch.from_numpy(first + 1)
     t_eps2, t_w2 = torch.from_numpy(eps2), torch.from_numpy(w2)
+    t_task2 = torch.from_numpy(tr_task.astype(np.float64))
+    t_step2, t_horizon2 = torch.from_numpy(step2), torch.from_numpy(horizon2)
+    horizons = cert.horizons(task_of_state)
+    t_gap_state = torch.from_numpy(np.asarray(rule.level_gap(task_of_state), dtype=np.float64))
+    t_low_state = torch.from_numpy(1.0 / (2.0 + task_of_state.astype(np.float64)))
+    uniq, inv = np.unique(task_of_state, return_inverse=True)
+    t_horizon_state = torch.from_numpy(np.array([float(family.horizon(int(i))) for i in uniq])[inv.reshape(-1)])
     t_last3, t_first3 = torch.from_numpy(last3), torch.from_numpy(first3)
     t_eps3, t_w3 = torch.from_numpy(eps3), torch.from_numpy(w3)
     layouts = sequence_layouts(ts, cfg.feed) if spec.factory.sequential else []
@@ -270,10 +302,17 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         for step in range(cfg.max_steps + 1):
-            c = par.transform(forward().to(torch.float64), task_t, rule)
+            c = par.transform(forward().to(torch.float64), task_t, rule, None, horizons)
             d2 = decrease_margin(c[t_first], c[t_next], t_eps2)          # condition-2 margins at eps_i
             loss = torch.relu(cfg.slack * t_eps2 - d2).div(t_w2).mean() if d2.numel() else c.sum() * 0
             ok = bool((d2 > cfg.stop_margin * t_eps2).all())
+            if deadline and d2.numel():
+                dl = deadline_margin(c[t_next], t_task2, t_step2, t_horizon2)  # the same hinge, the same slack
+                loss = loss + torch.relu(cfg.slack * t_eps2 - dl).div(t_w2).mean()
+                ok = ok and bool((dl > cfg.stop_margin * t_eps2).all())
+            if tight:
+                # the mean of V / N_i: in the hinge's units (a drop of 1 / N_i per step)
+                loss = loss + tight * ((c - t_low_state) / t_gap_state / t_horizon_state).mean()
             if t_last3.numel():
                 d3 = boundary_margin(c[t_last3], c[t_first3])
                 loss = loss + torch.relu((1 + cfg.slack) * t_eps3 - d3).div(t_w3).mean()
@@ -302,6 +341,13 @@ def count_training_violations(cert: Certificate, ts: TrajectorySet) -> int:
     c = cert.values(ts)
     first, traj, checked = decrease_transitions(ts)
     first, traj = first[checked], traj[checked]
-    n = int(np.sum(violated(decrease_margin(c[first], c[first + 1], cert.eps_of(ts.task_index[traj])))))
+    margin = decrease_margin(c[first], c[first + 1], cert.eps_of(ts.task_index[traj]))
+    rule = getattr(cert, "margins", None)
+    if getattr(rule, "deadline", False) and cert.bounds(np.zeros(1, np.int64)) is not None:
+        task = ts.task_index[traj].astype(np.float64)
+        horizon = np.array([float(cert.family.horizon(int(i))) for i in ts.task_index[traj]], dtype=np.float64)
+        step = (first + 1 - ts.state_offsets[traj]).astype(np.float64)
+        margin = np.minimum(margin, deadline_margin(c[first + 1], task, step, horizon))
+    n = int(np.sum(violated(margin)))
     pairs = boundary_pairs(ts)
     return n + int(np.sum(violated(boundary_margin(c[pairs.last_state], c[pairs.first_state]))))

@@ -23,8 +23,9 @@ def benchmark_command(
     episodes: int | None = typer.Option(None, "--episodes", min=1, help="rollouts per task (default 5; 2 --quick)"),
     oracle_episodes: int | None = typer.Option(None, "--oracle-episodes", min=1,
                                                help="oracle plans per training task (default 4; 2 --quick)"),
-    kinds: list[str] = typer.Option(["structured-mlp"], "--certificate-kinds",
-                                    help="certificate kinds PARAM-NETWORK, comma-separated (structured-mlp, "
+    kinds: list[str] = typer.Option(["default-mlp"], "--certificate-kinds",
+                                    help="certificate kinds PARAM-NETWORK, comma-separated (default-mlp: "
+                                         "each env's own parameterization; structured-mlp, togo-mlp, "
                                          "structured-lstm, paper-mlp, paper-lstm)"),
     sources: str = typer.Option("oracle,rl", "--sources", help="certificate sources: oracle, rl or both"),
     tasks: str | None = typer.Option(None, "--tasks", help="tasks rolled out on each env (default: all)"),

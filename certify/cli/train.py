@@ -74,7 +74,8 @@ def train_convex(trajectories: Path, param: str, output: Path, tasks: str | None
 def train_command(
     trajectories: Path = typer.Option(..., "--trajectories", help="trajectory set (.npz) that solves its tasks"),
     model: str = typer.Option("mlp", "--model", help="certificate network: mlp or lstm; or convex (LP synthesis)"),
-    param: str = typer.Option("structured", "--param", help="parameterization: structured (default) or paper"),
+    param: str | None = typer.Option(None, "--param", help="parameterization: structured, togo (time-to-go) or "
+                                     "paper; default: the environment's (togo on Car-Parking, else structured)"),
     seed: int = typer.Option(0, "--seed", min=0, help="seeds the network initialization"),
     output: Path = typer.Option(..., "-o", "--output", help="write the certificate (.pt) here"),
     tasks: str | None = typer.Option(None, "--tasks", help="tasks to train on (default: the training tasks)"),
@@ -86,10 +87,12 @@ def train_command(
                                          "concatenated"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output (every command takes it; training "
                                "shows none)"),
-    margin: str = typer.Option("sound", "--margin", help="margin rule epsV_i = f / N_i: sound (f = 1: a certified "
-                               "trajectory provably reached the goal) or lenient (f = 0.25)"),
+    margin: str = typer.Option("deadline", "--margin", help="margin rule epsV_i = f / N_i: deadline (f = 0.05 "
+                               "per step and V(s_t) < 1 - t / N_i: a certified trajectory provably reached the "
+                               "goal; the default), sound (f = 1 per step: provably too) or lenient (f = 0.25, "
+                               "no deadline: not sound)"),
     fraction: float | None = typer.Option(None, "--fraction", help="the margin fraction f itself (overrides "
-                                          "--margin; f >= 1 is sound)"),
+                                          "--margin's f, keeps its deadline; f >= 1 is sound)"),
 ) -> None:
     """Train a certificate (Definition 3.2) and print epochs, final loss, training violations and time."""
     import numpy as np
@@ -97,15 +100,15 @@ def train_command(
     from certify.certificates import certificate_sha256, train_certificate
     from certify.certificates.models import PARAMETERIZATIONS
     from certify.certificates.networks import NETWORKS
-    from certify.conditions import MARGIN_PRESETS
+    from certify.conditions import DEADLINE_PRESETS, MARGIN_PRESETS
 
     if feed is not None and model != "lstm":
         fail(f"--feed {feed}: the feeding applies to LSTM certificates (--model lstm), not --model {model}")
     if model == "convex":  # convex synthesis (verifiers.convex): its own small branch
-        return train_convex(trajectories, param, output, tasks, env)
+        return train_convex(trajectories, param or "structured", output, tasks, env)
     if model not in NETWORKS:
         fail(f"--model: unknown model {model!r}; choose one of: {', '.join([*sorted(NETWORKS), 'convex'])}")
-    if param not in PARAMETERIZATIONS:
+    if param is not None and param not in PARAMETERIZATIONS:
         fail(f"--param: unknown parameterization {param!r}; choose one of: {', '.join(sorted(PARAMETERIZATIONS))}")
     if min_steps > max_steps:
         fail(f"--min-steps ({min_steps}) exceeds --max-steps ({max_steps})")
@@ -116,13 +119,20 @@ def train_command(
     f = MARGIN_PRESETS[margin] if fraction is None else fraction
     output_file(output)
     train, family = _training_set(trajectories, env, tasks)
+    if param is None:
+        from certify.envs.spec import lookup_spec
+
+        spec = lookup_spec(env or train.meta.get("env") or "")
+        param = spec.certificate if spec is not None else "structured"
     t0 = time.perf_counter()
     cert, log = train_certificate(train, family, model=model, param=param, seed=seed, max_steps=max_steps,
-                                  min_steps=min_steps, feed=feed or "single", fraction=f)
+                                  min_steps=min_steps, feed=feed or "single", fraction=f,
+                                  deadline=margin in DEADLINE_PRESETS)
     elapsed = time.perf_counter() - t0
     cert.save(output)
-    table = Table(title=f"certificate {cert.kind}, seed {seed}, margin f = {f:g} "
-                        f"({'sound' if cert.margins.sound else 'lenient: not sound'})")
+    rule = f"{cert.margins.name}, f = {f:g}" if cert.margins.name != f"f = {f:g}" else cert.margins.name
+    table = Table(title=f"certificate {cert.kind}, seed {seed}, margin {rule} "
+                        f"({'sound' if cert.margins.sound else 'not sound'})")
     for col in ("traj.", "tasks", "transitions", "epochs", "final loss", "train viol.", "time s"):
         table.add_column(col, justify="right")
     table.add_row(str(len(train)), ",".join(map(str, np.unique(train.task_index))), str(log.transitions),

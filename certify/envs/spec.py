@@ -67,6 +67,9 @@ class EnvSpec:
         hold: the action a replay continues with once its own actions run out, ``(model, state) -> action``.
         requires: modules the environment imports (top-level names, e.g. "gymnasium_robotics").
         extra: the certify extra that installs them ("robotics").
+        certificate: the parameterization of its default certificate (``certify.certificates.models``):
+            "structured", or "togo" where a time-to-go over goal-centred coordinates was measured to generalize
+            better (Car-Parking: ``docs/research.md`` section 6).
     """
 
     name: str
@@ -80,6 +83,7 @@ class EnvSpec:
     hold: Ref = zero_action
     requires: tuple[str, ...] = ()
     extra: str = ""
+    certificate: str = "structured"
 
     def __post_init__(self) -> None:
         # a read-only copy: the spec is frozen, its table of baselines too
