@@ -116,7 +116,8 @@ def oracle_reference(env: str, out: Path, episodes: int = 2, seed: int = 0) -> d
     return ref
 
 
-def run_one(env: str, agent: Path, out: Path, seed: int, holdout: tuple[int, ...] = (), **settings) -> dict:
+def run_one(env: str, agent: Path, out: Path, seed: int, holdout: tuple[int, ...] = (), certificate=None,
+            **settings) -> dict:
     """One repair; returns its record (rounds as dicts) plus the wall time."""
     from certify.envs import make_model
     from certify.repair import RepairConfig, repair
@@ -124,7 +125,7 @@ def run_one(env: str, agent: Path, out: Path, seed: int, holdout: tuple[int, ...
     model = make_model(env)
     config = RepairConfig(seed=seed, holdout=holdout, **settings)
     t0 = time.perf_counter()
-    run = repair(agent, model, out / "repaired.zip", config=config)
+    run = repair(agent, model, out / "repaired.zip", certificate=certificate, config=config)
     seconds = time.perf_counter() - t0
     rounds = [asdict(r) for r in run.rounds]
     for r in rounds:

@@ -86,6 +86,7 @@ except ImportError:  # pragma: no cover - torch missing
 
 LABELS = ("plan", "first")
 KEEP = ("best", "last")
+ANCHORS = ("states", "trajectories")
 
 
 @dataclass(frozen=True)
@@ -125,6 +126,8 @@ class RepairConfig:
     reg_weight: float = 1.0
     threshold: float = 10.0
     keep: str = "best"
+    anchors: str = "trajectories"
+    time_shift: int = 0
 
     def validate(self) -> None:
         if self.rounds < 1:
@@ -135,6 +138,10 @@ class RepairConfig:
             raise RepairError(f"--states-per-round must be at least 1, got {self.states_per_round}")
         if self.keep not in KEEP:
             raise RepairError(f"--keep must be one of {', '.join(KEEP)}, got {self.keep!r}")
+        if self.time_shift < 0:
+            raise RepairError(f"--time-shift must be non-negative, got {self.time_shift}")
+        if self.anchors not in ANCHORS:
+            raise RepairError(f"--anchors must be one of {', '.join(ANCHORS)}, got {self.anchors!r}")
         if self.label not in LABELS:
             raise RepairError(f"--label must be one of {', '.join(LABELS)}, got {self.label!r}")
         if self.fit_steps < 1 or self.batch_size < 1 or not self.lr > 0 or self.reg_weight < 0:
@@ -309,6 +316,47 @@ def _candidates(ts, result, model: EnvModel, allowed: Sequence[int]) -> tuple[np
     s = _states_at(ts, traj, t)
     ok = ~np.asarray(model.violates(s), dtype=bool) & ~ts.goal_mask[ts.state_offsets[traj] + t]
     return traj[ok], t[ok]
+
+
+def _anchors(ts, result, how: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(states, elapsed steps, tasks) whose source actions the keep-close term keeps.
+
+    ``how="states"``: every state of a solved trajectory whose transition the check did not flag
+    (no violation of conditions 1-3 from it); ``how="trajectories"``: every state of a solved
+    trajectory with no violation at all. Only states with an action after them.
+    """
+    flat, traj = ts.transition_index()
+    if how == "trajectories":
+        sel = (ts.solved & (result.trajectory_violations == 0))[traj]
+    else:
+        from verifiers.counterexamples import counterexamples
+
+        cx = counterexamples(result)
+        flagged = np.zeros(ts.states.shape[0], dtype=bool)
+        flagged[ts.state_offsets[cx.trajectory] + cx.t] = True
+        sel = ts.solved[traj] & ~flagged[flat]
+    steps = flat[sel] - ts.state_offsets[traj[sel]]
+    return ts.states[flat[sel]], steps, ts.task_index[traj[sel]]
+
+
+def _time_shifted(states: np.ndarray, steps: np.ndarray, tasks: np.ndarray, targets: np.ndarray,
+                  horizon: dict[int, int], copies: int, rng: np.random.Generator):
+    """The rows plus ``copies`` copies of each at a later elapsed step t + d, d uniform in 0..N_max - N_i.
+
+    The dynamics do not read the clock, so the oracle's (or the source's certified) action at state s
+    is as good at step t + d as at t for any task whose horizon leaves the same steps after it:
+    with N_max the largest horizon of the tasks labels come from (never a held-out task's), a state of
+    task i reached at t is shifted by at most N_max - N_i, so the plan left from it still fits.
+    Only the elapsed-time feature of the observation changes (an agent that observes time).
+    """
+    n = int(steps.size)
+    if n == 0 or copies < 1:
+        return states, steps, tasks, targets
+    n_max = max(horizon.values())
+    room = n_max - np.array([horizon[int(i)] for i in tasks], dtype=np.int64)
+    d = np.floor(rng.random((copies, n)) * (room + 1)).astype(np.int64).reshape(-1)
+    rep = lambda a: np.concatenate([a] + [a] * copies)  # noqa: E731
+    return rep(states), np.concatenate([steps, np.tile(steps, copies) + d]), rep(tasks), rep(targets)
 
 
 def _subsample(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
@@ -493,6 +541,10 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
     labels = LabelSet.empty(model.state_dim, model.action_dim)
     reg_obs = reg_targets = None
     reg_count = 0
+    # time-shifted copies only change what an agent that observes elapsed time sees
+    shift = config.time_shift > 0 and bool(getattr(tunable.loaded.policy, "observes_time", False))
+    horizon = {i: family.task(i).horizon for i in label_tasks}
+    shift_rng = np.random.default_rng([config.seed, 14, 1])
     for r in range(1, config.rounds + 1):
         t0 = time.perf_counter()
         current = tunable.agent(name=f"round{r - 1}")
@@ -501,14 +553,14 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
         ts, check = _rollout_check(current, model, bundle, label_tasks, config.repair_episodes,
                                    config.repair_seed(r), config.threshold, report_dir / f"round{r}" / "repair",
                                    current.name)
-        if reg_obs is None:  # the source agent's own solved, certified trajectories: keep its actions there
-            good = ts.solved & (check.result.trajectory_violations == 0)
-            flat, traj = ts.transition_index()
-            sel = good[traj]
-            steps = flat[sel] - ts.state_offsets[traj[sel]]
-            reg_obs = tunable.observations(ts.states[flat[sel]], steps, ts.task_index[traj[sel]])
-            reg_targets = tunable.mean_output(reg_obs)
-            reg_count = int(sel.sum())
+        if reg_obs is None:  # the source agent's own certified states (or trajectories): keep its actions there
+            states, steps, task_of = _anchors(ts, check.result, config.anchors)
+            reg_targets = tunable.mean_output(tunable.observations(states, steps, task_of))
+            if shift:  # the same states seen later, with the source's action there
+                states, steps, task_of, reg_targets = _time_shifted(states, steps, task_of, reg_targets, horizon,
+                                                                    config.time_shift, shift_rng)
+            reg_obs = tunable.observations(states, steps, task_of)
+            reg_count = int(steps.size)
         cand_traj, cand_t = _candidates(ts, check.result, model, label_tasks)
         if cand_traj.size == 0 and len(labels):  # clean on its repair rollouts: more cloning would only drift
             _say(notify, f"round {r}: no flagged or failed state in the repair rollouts; stopping after round {r - 1}")
@@ -527,8 +579,13 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
                               f"candidate states ({cand_traj.size} found): nothing to fine-tune on")
 
         # 4. fine-tune on everything labelled so far, regularized towards the source's actions
-        obs = tunable.observations(labels.states, labels.steps, labels.task_index)
-        fit = tunable.fit(obs, tunable.to_policy_units(labels.actions), reg_obs, reg_targets,
+        fit_states, fit_steps, fit_tasks, fit_actions = labels.states, labels.steps, labels.task_index, labels.actions
+        if shift:
+            fit_states, fit_steps, fit_tasks, fit_actions = _time_shifted(fit_states, fit_steps, fit_tasks,
+                                                                          fit_actions, horizon, config.time_shift,
+                                                                          shift_rng)
+        obs = tunable.observations(fit_states, fit_steps, fit_tasks)
+        fit = tunable.fit(obs, tunable.to_policy_units(fit_actions), reg_obs, reg_targets,
                           steps=config.fit_steps, batch_size=config.batch_size, lr=config.lr,
                           reg_weight=config.reg_weight, seed=config.seed * 1000 + r)
 

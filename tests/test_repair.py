@@ -226,3 +226,60 @@ def test_vecnormalize_statistics_are_applied_and_carried_over(tmp_path, cert_pat
     stock = PPO.load(run.output, device="cpu")
     np.testing.assert_allclose(repaired.policy(parking.observe(states)),
                                stock.predict(expected.astype(np.float32), deterministic=True)[0], atol=1e-5)
+
+
+def test_anchors_are_the_unflagged_states_of_solved_rollouts(tmp_path, cert_path, parking):
+    """--anchors states keeps every unflagged state of a solved rollout; trajectories only wholly certified ones."""
+    from certify.agents import load_agent
+    from certify.certificates import load_certificate
+    from certify.evaluation import check_trajectories
+    from certify.repair import _anchors
+    from verifiers.counterexamples import counterexamples
+
+    ts = load_agent(str(PPO_TIME), parking).rollout(parking, [4, 16, 18], episodes=2, seed=0)
+    run = check_trajectories(ts, load_certificate(cert_path), tmp_path, plots=False)
+    states, steps, tasks = _anchors(ts, run.result, "states")
+    whole, _, _ = _anchors(ts, run.result, "trajectories")
+    flat, traj = ts.transition_index()
+    assert states.shape[0] == steps.size == tasks.size > 0 and whole.shape[0] <= states.shape[0]
+    cx = counterexamples(run.result)
+    flagged = {tuple(s) for s in ts.states[ts.state_offsets[cx.trajectory] + cx.t]}
+    assert not flagged & {tuple(s) for s in states}  # no flagged state is kept
+    assert set(np.unique(tasks)) <= set(np.unique(ts.task_index[ts.solved]))  # of solved rollouts only
+    certified = ts.solved & (run.result.trajectory_violations == 0)
+    assert whole.shape[0] == int(certified[traj].sum())
+
+
+def test_bad_anchors_are_one_line_exit_2(tmp_path, cert_path, capsys):
+    assert main(_short(tmp_path, cert_path, "--anchors", "everywhere")) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--anchors must be one of states, trajectories" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_time_shifted_copies_stay_within_the_largest_horizon_of_the_label_tasks():
+    from certify.repair import _time_shifted
+
+    horizon = {0: 80, 5: 130, 12: 200}
+    states = np.arange(12, dtype=float).reshape(6, 2)
+    steps = np.array([0, 40, 79, 0, 100, 199])
+    tasks = np.array([0, 0, 0, 5, 5, 12])
+    targets = -states
+    s, t, k, a = _time_shifted(states, steps, tasks, targets, horizon, 3, np.random.default_rng(0))
+    assert len(s) == len(t) == len(k) == len(a) == 4 * 6
+    np.testing.assert_array_equal(s[:6], states)  # the originals first, unchanged
+    np.testing.assert_array_equal(t[:6], steps)
+    np.testing.assert_array_equal(s.reshape(4, 6, 2), np.broadcast_to(states, (4, 6, 2)))
+    np.testing.assert_array_equal(a.reshape(4, 6, 2), np.broadcast_to(targets, (4, 6, 2)))
+    d = (t - np.tile(steps, 4)).reshape(4, 6)
+    room = 200 - np.array([horizon[i] for i in tasks])
+    assert (d >= 0).all() and (d <= room).all() and (d[1:, 5] == 0).all()  # task 12 has no room left
+    assert (t - np.tile(steps, 4) + np.array([horizon[i] for i in np.tile(tasks, 4)]) <= 200).all()
+    same = _time_shifted(states, steps, tasks, targets, horizon, 0, np.random.default_rng(0))
+    assert all(x is y for x, y in zip(same, (states, steps, tasks, targets), strict=True))
+
+
+def test_bad_time_shift_is_one_line_exit_2(tmp_path, cert_path, capsys):
+    assert main(_short(tmp_path, cert_path, "--time-shift", "-1")) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--time-shift must be non-negative" in err, err

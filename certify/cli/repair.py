@@ -73,6 +73,12 @@ def repair_command(
                                      "on its solved, certified trajectories"),
     keep: str = typer.Option("best", "--keep", help="which round's agent to write: best (on validation rollouts, "
                              "never the evaluation) or last"),
+    anchors: str = typer.Option("trajectories", "--anchors", help="where the source's actions are kept: states "
+                                "(every unflagged state of its solved rollouts) or trajectories (its solved "
+                                "rollouts with no violation at all)"),
+    time_shift: int = typer.Option(0, "--time-shift", help="for agents that observe elapsed time: this many "
+                                   "copies of each labelled and anchor state at later steps (within the largest "
+                                   "horizon of the tasks labels come from)"),
     threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
 ) -> None:
@@ -90,7 +96,8 @@ def repair_command(
     config = RepairConfig(tasks=tuple(indices), holdout=tuple(held), rounds=rounds, seed=seed, episodes=episodes,
                           repair_episodes=repair_episodes,
                           states_per_round=states, label=label, planner=planner, fit_steps=fit_steps, lr=lr,
-                          reg_weight=reg_weight, threshold=threshold, keep=keep)
+                          reg_weight=reg_weight, threshold=threshold, keep=keep, anchors=anchors,
+                          time_shift=time_shift)
     run = repair(agent, model, output, certificate=certificate, config=config, report_dir=report_dir,
                  notify=callbacks(quiet)["notify"])
     console.print(rounds_table(run.rounds, run.kept))
