@@ -87,6 +87,7 @@ except ImportError:  # pragma: no cover - torch missing
 LABELS = ("plan", "first")
 KEEP = ("best", "last")
 ANCHORS = ("states", "trajectories")
+CANDIDATES = ("flagged", "all")
 
 
 @dataclass(frozen=True)
@@ -109,6 +110,14 @@ class RepairConfig:
         threshold: the pass rule's violation % (a task passes when every trajectory reached the goal and its
             violations are at most floor(threshold % x checks), at least 1).
         keep: which round's agent is written to the output: "best" (on validation rollouts) or "last".
+        anchors: where the keep-close term keeps the source's actions (the first round's repair rollouts):
+            "trajectories", every state of a solved rollout with no violation at all (none where the
+            certificate flags every rollout somewhere); "states", every state of a solved rollout whose own
+            transition is not flagged.
+        time_shift: for agents that observe elapsed time, this many copies of every labelled and anchor state
+            at later elapsed steps (``_time_shifted``; 0: none).
+        candidates: where labels are planned from: "flagged" (flagged states and failed episodes' states) or
+            "all" (every state of the repair rollouts; the early stop still reads the flagged and failed ones).
     """
 
     tasks: tuple[int, ...] | None = None
@@ -128,6 +137,7 @@ class RepairConfig:
     keep: str = "best"
     anchors: str = "trajectories"
     time_shift: int = 0
+    candidates: str = "flagged"
 
     def validate(self) -> None:
         if self.rounds < 1:
@@ -140,6 +150,8 @@ class RepairConfig:
             raise RepairError(f"--keep must be one of {', '.join(KEEP)}, got {self.keep!r}")
         if self.time_shift < 0:
             raise RepairError(f"--time-shift must be non-negative, got {self.time_shift}")
+        if self.candidates not in CANDIDATES:
+            raise RepairError(f"--candidates must be one of {', '.join(CANDIDATES)}, got {self.candidates!r}")
         if self.anchors not in ANCHORS:
             raise RepairError(f"--anchors must be one of {', '.join(ANCHORS)}, got {self.anchors!r}")
         if self.label not in LABELS:
@@ -295,8 +307,10 @@ def _states_at(ts, traj: np.ndarray, t: np.ndarray) -> np.ndarray:
     return ts.states[ts.state_offsets[traj] + t]
 
 
-def _candidates(ts, result, model: EnvModel, allowed: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-    """(trajectory, t) of every flagged state and every state of a failed episode, of tasks ``allowed``.
+def _candidates(ts, result, model: EnvModel, allowed: Sequence[int],
+                every: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(trajectory, t) of every flagged state and every state of a failed episode, of tasks ``allowed``
+    (``every``: of every episode, solved and certified ones too: DAgger over the whole rollout distribution).
 
     Only states with an action after them (not the last state), that violate no constraint
     and lie outside the goal: the states a corrective action can be planned from.
@@ -305,7 +319,7 @@ def _candidates(ts, result, model: EnvModel, allowed: Sequence[int]) -> tuple[np
 
     cx = counterexamples(result)
     traj, t = [cx.trajectory], [cx.t]
-    for k in np.flatnonzero(~ts.solved):
+    for k in (np.arange(len(ts)) if every else np.flatnonzero(~ts.solved)):
         traj.append(np.full(ts.lengths[k] - 1, k))
         t.append(np.arange(ts.lengths[k] - 1))
     traj, t = np.concatenate(traj).astype(np.int64), np.concatenate(t).astype(np.int64)
@@ -566,6 +580,8 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
             _say(notify, f"round {r}: no flagged or failed state in the repair rollouts; stopping after round {r - 1}")
             record["stopped_early"] = r - 1
             break
+        if config.candidates == "all":  # labels from anywhere on the rollouts, not only where they went wrong
+            cand_traj, cand_t = _candidates(ts, check.result, model, label_tasks, every=True)
 
         # 3. label: the oracle's corrective actions from a subsample of the candidates
         pick = _subsample(cand_traj.size, config.states_per_round, rng)

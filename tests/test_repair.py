@@ -283,3 +283,25 @@ def test_bad_time_shift_is_one_line_exit_2(tmp_path, cert_path, capsys):
     assert main(_short(tmp_path, cert_path, "--time-shift", "-1")) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--time-shift must be non-negative" in err, err
+
+
+def test_candidates_all_adds_every_state_of_the_allowed_rollouts(tmp_path, cert_path, parking):
+    from certify.agents import load_agent
+    from certify.certificates import load_certificate
+    from certify.evaluation import check_trajectories
+    from certify.repair import _candidates
+
+    ts = load_agent(str(PPO_TIME), parking).rollout(parking, [4, 16, 18], episodes=1, seed=0)
+    run = check_trajectories(ts, load_certificate(cert_path), tmp_path, plots=False)
+    few = set(zip(*_candidates(ts, run.result, parking, [4, 18]), strict=True))
+    every = set(zip(*_candidates(ts, run.result, parking, [4, 18], every=True), strict=True))
+    assert few <= every and len(every) > len(few)
+    assert {int(ts.task_index[j]) for j, _ in every} == {4, 18}  # never a task outside the allowed ones
+    solved4 = int(np.flatnonzero(ts.task_index == 4)[0])
+    assert ts.solved[solved4] and {t for j, t in every if j == solved4} == set(range(ts.lengths[solved4] - 1))
+
+
+def test_bad_candidates_are_one_line_exit_2(tmp_path, cert_path, capsys):
+    assert main(_short(tmp_path, cert_path, "--candidates", "some")) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--candidates must be one of flagged, all" in err, err

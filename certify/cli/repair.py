@@ -79,6 +79,8 @@ def repair_command(
     time_shift: int = typer.Option(0, "--time-shift", help="for agents that observe elapsed time: this many "
                                    "copies of each labelled and anchor state at later steps (within the largest "
                                    "horizon of the tasks labels come from)"),
+    candidates: str = typer.Option("flagged", "--candidates", help="where labels are planned from: flagged "
+                                   "(flagged states, failed episodes) or all (every state of the repair rollouts)"),
     threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
 ) -> None:
@@ -97,7 +99,7 @@ def repair_command(
                           repair_episodes=repair_episodes,
                           states_per_round=states, label=label, planner=planner, fit_steps=fit_steps, lr=lr,
                           reg_weight=reg_weight, threshold=threshold, keep=keep, anchors=anchors,
-                          time_shift=time_shift)
+                          time_shift=time_shift, candidates=candidates)
     run = repair(agent, model, output, certificate=certificate, config=config, report_dir=report_dir,
                  notify=callbacks(quiet)["notify"])
     console.print(rounds_table(run.rounds, run.kept))
