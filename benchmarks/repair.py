@@ -271,6 +271,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--holdout-seeds", type=int, default=5, help="seeds of the --holdout 13-19 repair (parking)")
     ap.add_argument("--other-seeds", type=int, default=3, help="repair seeds on reacher and fetch")
     ap.add_argument("--rounds", type=int, default=3, help="repair rounds (the command's default: 3)")
+    ap.add_argument("--certificate", type=Path, default=None, help="certificate file of the parking repairs "
+                    "(default: the env's default certificate)")
+    ap.add_argument("--anchors", default="trajectories", choices=["trajectories", "states"])
+    ap.add_argument("--candidates", default="flagged", choices=["flagged", "all"])
+    ap.add_argument("--time-shift", type=int, default=0)
+    ap.add_argument("--reg-weight", type=float, default=1.0)
     ap.add_argument("-o", "--output", type=Path, default=Path("results/repair"))
     ap.add_argument("--from-json", type=Path, default=None, help="rebuild summary.md and the figure from a "
                     "benchmark.json's records (no repair runs)")
@@ -286,13 +292,15 @@ def main(argv: list[str] | None = None) -> int:
         groups = json.loads(args.from_json.read_text())["records"]
     elif args.env in ("parking", "all"):
         print(f"parking: repairing {PPO_TIME.name}, tasks 5-19, {args.rounds} rounds", flush=True)
+        knobs = {"anchors": args.anchors, "candidates": args.candidates, "time_shift": args.time_shift,
+                 "reg_weight": args.reg_weight, "certificate": args.certificate}
         groups["parking ppo_time"] = [run_one("parking", PPO_TIME, out / "parking" / f"seed{s}", s,
-                                              rounds=args.rounds) for s in range(args.seeds)]
+                                              rounds=args.rounds, **knobs) for s in range(args.seeds)]
         if args.holdout_seeds:
             print("parking: --holdout 13-19 (counterexamples from tasks 5-12 only)", flush=True)
             groups["parking ppo_time, holdout 13-19"] = [
                 run_one("parking", PPO_TIME, out / "parking-holdout" / f"seed{s}", s, holdout=tuple(range(13, 20)),
-                        rounds=args.rounds)
+                        rounds=args.rounds, **knobs)
                 for s in range(args.holdout_seeds)]
     for env, trainer in (("reacher", train_reacher), ("fetch", train_fetch)):
         if args.env not in (env, "all") or args.from_json is not None:
@@ -313,6 +321,13 @@ def main(argv: list[str] | None = None) -> int:
                   "violations (the floor for cloning its labels).", ""]
     for name, records in groups.items():
         lines += summary_lines(name, records)
+    held = groups.get("parking ppo_time, holdout 13-19")
+    if held:
+        st = statistics(held)
+        lines += [f"Held-out tasks 13-19 (never labelled, never used to pick a round): "
+                  f"{fmt(st['round0']['holdout_solved'])} -> {fmt(st['kept']['holdout_solved'])} of "
+                  f"{st['kept']['holdout_trajectories']} trajectories solved (source -> kept round), per seed "
+                  + ", ".join(str(final(r)["holdout"]["solved"]) for r in held) + ".", ""]
     if "parking ppo_time" in groups:
         met = goals(groups["parking ppo_time"])
         lines += ["Goals (ppo_time: >= 29/30 test trajectories solved, <= 1 % violations, training all solved, "
@@ -325,7 +340,11 @@ def main(argv: list[str] | None = None) -> int:
     (out / "summary.md").write_text("\n".join(lines))
     write_json(out / "benchmark.json", {"records": groups, "oracle_reference": references,
                                         "statistics": {k: statistics(v) for k, v in groups.items()}, "goals": GOALS,
-                                        "provenance": provenance(seeds={"seeds": args.seeds})})
+                                        "provenance": provenance(seeds={"seeds": args.seeds}),
+                                        "settings": {**{k: getattr(args, k) for k in ("anchors", "candidates",
+                                                                                       "time_shift", "reg_weight",
+                                                                                       "rounds")},
+                                                     "certificate": str(args.certificate or "default")}})
     print("\n".join(lines))
     print(json.dumps({"wrote": [str(out / "summary.md"), str(out / "benchmark.json"), *map(str, figure)]}))
     return 0
