@@ -277,6 +277,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--candidates", default="flagged", choices=["flagged", "all"])
     ap.add_argument("--time-shift", type=int, default=0)
     ap.add_argument("--reg-weight", type=float, default=1.0)
+    ap.add_argument("--perturb", type=int, default=0)
+    ap.add_argument("--perturb-scale", type=float, default=0.5)
     ap.add_argument("-o", "--output", type=Path, default=Path("results/repair"))
     ap.add_argument("--from-json", type=Path, default=None, help="rebuild summary.md and the figure from a "
                     "benchmark.json's records (no repair runs)")
@@ -293,7 +295,8 @@ def main(argv: list[str] | None = None) -> int:
     elif args.env in ("parking", "all"):
         print(f"parking: repairing {PPO_TIME.name}, tasks 5-19, {args.rounds} rounds", flush=True)
         knobs = {"anchors": args.anchors, "candidates": args.candidates, "time_shift": args.time_shift,
-                 "reg_weight": args.reg_weight, "certificate": args.certificate}
+                 "reg_weight": args.reg_weight, "perturb": args.perturb, "perturb_scale": args.perturb_scale,
+                 "certificate": args.certificate}
         groups["parking ppo_time"] = [run_one("parking", PPO_TIME, out / "parking" / f"seed{s}", s,
                                               rounds=args.rounds, **knobs) for s in range(args.seeds)]
         if args.holdout_seeds:
@@ -343,6 +346,7 @@ def main(argv: list[str] | None = None) -> int:
                                         "provenance": provenance(seeds={"seeds": args.seeds}),
                                         "settings": {**{k: getattr(args, k) for k in ("anchors", "candidates",
                                                                                        "time_shift", "reg_weight",
+                                                                                       "perturb", "perturb_scale",
                                                                                        "rounds")},
                                                      "certificate": str(args.certificate or "default")}})
     print("\n".join(lines))

@@ -88,6 +88,7 @@ LABELS = ("plan", "first")
 KEEP = ("best", "last")
 ANCHORS = ("states", "trajectories")
 CANDIDATES = ("flagged", "all")
+ANCHOR_TASKS = ("all", "train")
 
 
 @dataclass(frozen=True)
@@ -114,10 +115,15 @@ class RepairConfig:
             "trajectories", every state of a solved rollout with no violation at all (none where the
             certificate flags every rollout somewhere); "states", every state of a solved rollout whose own
             transition is not flagged.
+        anchor_tasks: the tasks whose states are anchors: "all" (training and repair tasks) or "train" (the
+            training tasks only: the repair tasks' region is left to the labels).
         time_shift: for agents that observe elapsed time, this many copies of every labelled and anchor state
             at later elapsed steps (``_time_shifted``; 0: none).
         candidates: where labels are planned from: "flagged" (flagged states and failed episodes' states) or
             "all" (every state of the repair rollouts; the early stop still reads the flagged and failed ones).
+        perturb, perturb_scale: per round, this many more planning calls from perturbed copies of states drawn
+            anywhere on the label tasks' repair rollouts (Gaussian noise, ``perturb_scale`` times each state
+            dimension's spread over those rollouts; ``_perturbed``); 0: none.
     """
 
     tasks: tuple[int, ...] | None = None
@@ -138,6 +144,9 @@ class RepairConfig:
     anchors: str = "trajectories"
     time_shift: int = 0
     candidates: str = "flagged"
+    perturb: int = 0
+    anchor_tasks: str = "all"
+    perturb_scale: float = 0.5
 
     def validate(self) -> None:
         if self.rounds < 1:
@@ -150,6 +159,11 @@ class RepairConfig:
             raise RepairError(f"--keep must be one of {', '.join(KEEP)}, got {self.keep!r}")
         if self.time_shift < 0:
             raise RepairError(f"--time-shift must be non-negative, got {self.time_shift}")
+        if self.perturb < 0 or not self.perturb_scale >= 0:
+            raise RepairError(f"--perturb and --perturb-scale must be non-negative, got {self.perturb}, "
+                              f"{self.perturb_scale}")
+        if self.anchor_tasks not in ANCHOR_TASKS:
+            raise RepairError(f"--anchor-tasks must be one of {', '.join(ANCHOR_TASKS)}, got {self.anchor_tasks!r}")
         if self.candidates not in CANDIDATES:
             raise RepairError(f"--candidates must be one of {', '.join(CANDIDATES)}, got {self.candidates!r}")
         if self.anchors not in ANCHORS:
@@ -198,6 +212,7 @@ class RoundRecord:
         planned: planning calls (the subsample).
         labelled_from: states the planner solved from (each a labelled state, or a plan of them).
         skipped: states the planner could not solve from (counted, not labelled).
+        perturbed: planning calls from perturbed copies of rollout states (``perturb``), besides ``planned``.
         labelled: labelled states added this round; labelled_total: aggregated so far.
         regularized: states of the regularization term.
         fit: the fine-tuning log (``certify.agents.finetune.FitLog``) as a dict.
@@ -214,6 +229,7 @@ class RoundRecord:
     planned: int = 0
     labelled_from: int = 0
     skipped: int = 0
+    perturbed: int = 0
     labelled: int = 0
     labelled_total: int = 0
     regularized: int = 0
@@ -353,6 +369,23 @@ def _anchors(ts, result, how: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return ts.states[flat[sel]], steps, ts.task_index[traj[sel]]
 
 
+def _perturbed(ts, model: EnvModel, traj: np.ndarray, t: np.ndarray, scale: float,
+               rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Copies of the states (trajectory, t) with Gaussian noise of ``scale`` times each state dimension's spread
+    over those rollouts' states; the (trajectory, t, state) of the copies that violate no constraint and lie
+    outside their task's goal (the others are dropped). No direction is preferred: the noise is isotropic in
+    units of the spread, so it covers the neighbourhood of the label tasks' rollouts, not any other task's."""
+    family = model.family()
+    base = _states_at(ts, traj, t)
+    spread = np.std(ts.states[np.isin(np.repeat(np.arange(len(ts)), ts.lengths), np.unique(traj))], axis=0)
+    noisy = base + rng.normal(size=base.shape) * scale * spread
+    ok = ~np.asarray(model.violates(noisy), dtype=bool)
+    for i in np.unique(ts.task_index[traj]):
+        sel = ts.task_index[traj] == i
+        ok[sel] &= ~np.asarray(family.task(int(i)).goal.contains(noisy[sel]), dtype=bool)
+    return traj[ok], t[ok], noisy[ok]
+
+
 def _time_shifted(states: np.ndarray, steps: np.ndarray, tasks: np.ndarray, targets: np.ndarray,
                   horizon: dict[int, int], copies: int, rng: np.random.Generator):
     """The rows plus ``copies`` copies of each at a later elapsed step t + d, d uniform in 0..N_max - N_i.
@@ -380,8 +413,12 @@ def _subsample(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def _label(planner, model: EnvModel, ts, traj: np.ndarray, t: np.ndarray, how: str, seed: int,
-           round_index: int) -> tuple[LabelSet, int]:
-    """Plan from every (trajectory, t) state to its task's goal within the remaining horizon; (labels, skipped)."""
+           round_index: int, starts: np.ndarray | None = None, offset: int = 0) -> tuple[LabelSet, int]:
+    """Plan from every (trajectory, t) state to its task's goal within the remaining horizon; (labels, skipped).
+
+    ``starts``: plan from these states instead (one per (trajectory, t): perturbed copies); ``offset`` keeps
+    their planner seeds apart from the round's other calls.
+    """
     from planners.registry import episode_seed
 
     family = model.family()
@@ -393,10 +430,10 @@ def _label(planner, model: EnvModel, ts, traj: np.ndarray, t: np.ndarray, how: s
         if remaining < 1:
             skipped += 1
             continue
-        start = _states_at(ts, np.array([j]), np.array([tj]))[0]
+        start = _states_at(ts, np.array([j]), np.array([tj]))[0] if starts is None else starts[k]
         try:
             res = planner.plan(start, dataclasses.replace(task, horizon=remaining),
-                               seed=episode_seed(seed, task.index, 1000 * round_index + k))
+                               seed=episode_seed(seed, task.index, 1000 * round_index + offset + k))
         except (RuntimeError, ValueError, ArithmeticError):  # a solver's failure on one state skips that state
             skipped += 1
             continue
@@ -569,6 +606,9 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
                                    current.name)
         if reg_obs is None:  # the source agent's own certified states (or trajectories): keep its actions there
             states, steps, task_of = _anchors(ts, check.result, config.anchors)
+            if config.anchor_tasks == "train":  # only the training tasks' states keep the source's actions
+                on = np.isin(task_of, train_tasks)
+                states, steps, task_of = states[on], steps[on], task_of[on]
             reg_targets = tunable.mean_output(tunable.observations(states, steps, task_of))
             if shift:  # the same states seen later, with the source's action there
                 states, steps, task_of, reg_targets = _time_shifted(states, steps, task_of, reg_targets, horizon,
@@ -586,6 +626,14 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
         # 3. label: the oracle's corrective actions from a subsample of the candidates
         pick = _subsample(cand_traj.size, config.states_per_round, rng)
         new, skipped = _label(planner, model, ts, cand_traj[pick], cand_t[pick], config.label, config.seed, r)
+        n_perturbed = 0
+        if config.perturb:  # and from perturbed copies of states anywhere on the label tasks' rollouts
+            every_traj, every_t = _candidates(ts, check.result, model, label_tasks, every=True)
+            near = _subsample(every_traj.size, config.perturb, rng)
+            p_traj, p_t, p_states = _perturbed(ts, model, every_traj[near], every_t[near], config.perturb_scale, rng)
+            more, more_skipped = _label(planner, model, ts, p_traj, p_t, config.label, config.seed, r,
+                                        starts=p_states, offset=500)
+            new, skipped, n_perturbed = new.extend(more), skipped + more_skipped, int(p_traj.size)
         labels = labels.extend(new)
         files.append(labels.save(report_dir / "labels.npz"))
         _say(notify, f"round {r}: {cand_traj.size} candidate states, planned from {pick.size}, {skipped} skipped, "
@@ -613,7 +661,8 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
                            f"round{r}")
         rounds.append(RoundRecord(r, scores["train"], scores["test"], scores["holdout"], scores["validation"],
                                   candidates=int(cand_traj.size),
-                                  planned=int(pick.size), labelled_from=int(pick.size - skipped), skipped=int(skipped),
+                                  planned=int(pick.size), perturbed=n_perturbed,
+                                  labelled_from=int(pick.size + n_perturbed - skipped), skipped=int(skipped),
                                   labelled=len(new), labelled_total=len(labels), regularized=reg_count,
                                   fit=asdict(fit), seconds=time.perf_counter() - t0, zip=str(round_zip)))
         files.append(round_zip)

@@ -305,3 +305,38 @@ def test_bad_candidates_are_one_line_exit_2(tmp_path, cert_path, capsys):
     assert main(_short(tmp_path, cert_path, "--candidates", "some")) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--candidates must be one of flagged, all" in err, err
+
+
+def test_perturbed_labels_are_planned_from_safe_copies_of_allowed_rollout_states(tmp_path, cert_path, parking):
+    from certify.agents import load_agent
+    from certify.certificates import load_certificate
+    from certify.evaluation import check_trajectories
+    from certify.repair import RepairConfig, _candidates, _perturbed, repair
+
+    ts = load_agent(str(PPO_TIME), parking).rollout(parking, [4, 16, 18], episodes=1, seed=0)
+    run = check_trajectories(ts, load_certificate(cert_path), tmp_path / "check", plots=False)
+    traj, t = _candidates(ts, run.result, parking, [4, 18], every=True)
+    p_traj, p_t, states = _perturbed(ts, parking, traj, t, 0.5, np.random.default_rng(0))
+    assert 0 < p_traj.size <= traj.size and set(np.unique(ts.task_index[p_traj])) <= {4, 18}
+    assert not np.asarray(parking.violates(states)).any()
+    assert not np.allclose(states, ts.states[ts.state_offsets[p_traj] + p_t])
+    none = _perturbed(ts, parking, traj, t, 0.0, np.random.default_rng(0))[2]
+    np.testing.assert_array_equal(none, ts.states[ts.state_offsets[traj] + t][:len(none)])
+
+    config = RepairConfig(tasks=(17, 18, 19), holdout=(19,), rounds=1, episodes=1, repair_episodes=1,
+                          states_per_round=2, perturb=3, fit_steps=5, keep="last", anchors="states",
+                          anchor_tasks="train")
+    out = repair(PPO_TIME, parking, tmp_path / "r.zip", certificate=cert_path, config=config)
+    r1 = out.rounds[1]
+    assert 0 < r1.perturbed <= 3 and r1.labelled_from + r1.skipped == r1.planned + r1.perturbed
+    labels = np.load(out.report_dir / "labels.npz")
+    assert 19 not in set(np.unique(labels["task_index"]))  # perturbed copies keep their own (allowed) task
+
+
+@pytest.mark.parametrize(("option", "value", "words"), [
+    ("--anchor-tasks", "test", "--anchor-tasks must be one of all, train"),
+    ("--perturb", "-2", "--perturb and --perturb-scale must be non-negative")])
+def test_bad_anchor_tasks_and_perturb_are_one_line_exit_2(tmp_path, cert_path, capsys, option, value, words):
+    assert main(_short(tmp_path, cert_path, option, value)) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and words in err, err

@@ -81,6 +81,12 @@ def repair_command(
                                    "horizon of the tasks labels come from)"),
     candidates: str = typer.Option("flagged", "--candidates", help="where labels are planned from: flagged "
                                    "(flagged states, failed episodes) or all (every state of the repair rollouts)"),
+    perturb: int = typer.Option(0, "--perturb", help="per round, planning calls from perturbed copies of states "
+                                "anywhere on the label tasks' repair rollouts (besides --states-per-round)"),
+    perturb_scale: float = typer.Option(0.5, "--perturb-scale", help="the perturbation's standard deviation, in "
+                                        "units of each state dimension's spread over those rollouts"),
+    anchor_tasks: str = typer.Option("all", "--anchor-tasks", help="whose states are anchors: all (training and "
+                                     "repair tasks) or train (training tasks only)"),
     threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
 ) -> None:
@@ -99,7 +105,8 @@ def repair_command(
                           repair_episodes=repair_episodes,
                           states_per_round=states, label=label, planner=planner, fit_steps=fit_steps, lr=lr,
                           reg_weight=reg_weight, threshold=threshold, keep=keep, anchors=anchors,
-                          time_shift=time_shift, candidates=candidates)
+                          time_shift=time_shift, candidates=candidates,
+                          perturb=perturb, perturb_scale=perturb_scale, anchor_tasks=anchor_tasks)
     run = repair(agent, model, output, certificate=certificate, config=config, report_dir=report_dir,
                  notify=callbacks(quiet)["notify"])
     console.print(rounds_table(run.rounds, run.kept))
