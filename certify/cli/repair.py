@@ -69,14 +69,15 @@ def repair_command(
     planner: str = typer.Option("casadi", "--planner", help="oracle planner"),
     fit_steps: int = typer.Option(1500, "--fit-steps", min=1, help="fine-tuning gradient steps per round"),
     lr: float = typer.Option(1e-3, "--lr", min=0.0, help="fine-tuning learning rate (cosine-decayed to 0)"),
-    reg_weight: float = typer.Option(1.0, "--reg-weight", min=0.0, help="weight of keeping the source's actions "
-                                     "on its solved, certified trajectories"),
+    reg_weight: float = typer.Option(0.0, "--reg-weight", min=0.0, help="weight of keeping the source's actions "
+                                     "on its own certified states (--anchors); 0, the default, measured to "
+                                     "generalize to held-out tasks, where a positive weight does not"),
     keep: str = typer.Option("best", "--keep", help="which round's agent to write: best (on validation rollouts, "
                              "never the evaluation) or last"),
     anchors: str = typer.Option("trajectories", "--anchors", help="where the source's actions are kept: states "
                                 "(every unflagged state of its solved rollouts) or trajectories (its solved "
                                 "rollouts with no violation at all)"),
-    time_shift: int = typer.Option(0, "--time-shift", help="for agents that observe elapsed time: this many "
+    time_shift: int = typer.Option(2, "--time-shift", help="for agents that observe elapsed time: this many "
                                    "copies of each labelled and anchor state at later steps (within the largest "
                                    "horizon of the tasks labels come from)"),
     candidates: str = typer.Option("flagged", "--candidates", help="where labels are planned from: flagged "
