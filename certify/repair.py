@@ -54,7 +54,8 @@ Two choices decide that extrapolation, and both defaults follow the measurement:
   which they reach at elapsed times no label has (11.8 [9.4, 14.0] of 14); with time-shifted copies of
   the labels (valid because the dynamics do not read the clock, and bounded by the label tasks' own
   horizons) every seed solved all 14 (14.0 [14.0, 14.0]), and the all-test repair stayed at 30/30 with
-  training tasks 10/10 on every seed.
+  training tasks 10/10 on every seed. Under the nominal certificate the two together: 14 and 14 of 14
+  (2 seeds only), tasks 5-12 16/16 with no violation.
 
 What this does not show: that repair generalizes where the held-out tasks need behaviour the allowed
 tasks never demonstrate (the lane driving from x = -50 is the oracle's behaviour from x = -36 repeated).
