@@ -35,6 +35,33 @@ the good one without looking at the evaluation. "last" takes the last round's ag
 With ``holdout``, no state of a held-out task is ever labelled or regularized on: the
 held-out tasks measure generalization and are reported separately.
 
+Generalization (measured with ``benchmarks/repair.py``: ppo_time on Car-Parking, ``--holdout 13-19``,
+labels from tasks 0-12 only). ppo_time observes the raw position and the elapsed time. Tasks 17-19 start
+at x = -44..-50 m, beyond every state of tasks 0-12 (x >= -36.5), and every held-out task reaches the
+spot 25-50 steps later than any allowed task, so both inputs are out of the labelled range there;
+nothing in the labels covers those observations, and what the network does there is its extrapolation.
+Two choices decide that extrapolation, and both defaults follow the measurement:
+
+- ``reg_weight`` 0 (was 1): the keep-close anchors pin the fine-tuned network to the source's function
+  on the allowed tasks, and the labels' correction then extrapolates in a seed-dependent direction
+  beyond them (turning into the road edge, reversing, overshooting the spot). With a certificate under
+  which the source has 574-638 anchor states (the nominal oracle-trained one), held-out tasks went from
+  9.0 to 6.0 [0, 9] of 14 solved with anchors (every repaired round: 0-2), 8.3 [6, 10] with training-task
+  anchors only, 13.3 [12, 14] without (3 seeds). Under the default certificate the source has 0-80
+  anchor states, which is why the old defaults reached 14/14 there. Pure DAgger on the oracle's labels
+  clones the oracle's lane driving, which extrapolates along the lane.
+- ``time_shift`` 2 (was 0): without anchors, 2 of 5 seeds still failed tasks 17-19 in the manoeuvre,
+  which they reach at elapsed times no label has (11.8 [9.4, 14.0] of 14); with time-shifted copies of
+  the labels (valid because the dynamics do not read the clock, and bounded by the label tasks' own
+  horizons) every seed solved all 14 (14.0 [14.0, 14.0]), and the all-test repair stayed at 30/30 with
+  training tasks 10/10 on every seed. Under the nominal certificate the two together: 14 and 14 of 14
+  (2 seeds only), tasks 5-12 16/16 with no violation.
+
+What this does not show: that repair generalizes where the held-out tasks need behaviour the allowed
+tasks never demonstrate (the lane driving from x = -50 is the oracle's behaviour from x = -36 repeated).
+Round 1 without anchors clones 40 plans and fails nearly everything (0/26 validation episodes); round 2
+labels those failures and recovers, and the output round is chosen on validation rollouts.
+
 Files (``repair`` writes them; ``-o repaired.zip`` in the CLI):
 
     repaired.zip               the repaired agent (the kept round's): the source zip with policy.pth replaced
@@ -86,6 +113,9 @@ except ImportError:  # pragma: no cover - torch missing
 
 LABELS = ("plan", "first")
 KEEP = ("best", "last")
+ANCHORS = ("states", "trajectories")
+CANDIDATES = ("flagged", "all")
+ANCHOR_TASKS = ("all", "train")
 
 
 @dataclass(frozen=True)
@@ -108,6 +138,19 @@ class RepairConfig:
         threshold: the pass rule's violation % (a task passes when every trajectory reached the goal and its
             violations are at most floor(threshold % x checks), at least 1).
         keep: which round's agent is written to the output: "best" (on validation rollouts) or "last".
+        anchors: where the keep-close term keeps the source's actions (the first round's repair rollouts):
+            "trajectories", every state of a solved rollout with no violation at all (none where the
+            certificate flags every rollout somewhere); "states", every state of a solved rollout whose own
+            transition is not flagged.
+        anchor_tasks: the tasks whose states are anchors: "all" (training and repair tasks) or "train" (the
+            training tasks only: the repair tasks' region is left to the labels).
+        time_shift: for agents that observe elapsed time, this many copies of every labelled and anchor state
+            at later elapsed steps (``_time_shifted``; 0: none).
+        candidates: where labels are planned from: "flagged" (flagged states and failed episodes' states) or
+            "all" (every state of the repair rollouts; the early stop still reads the flagged and failed ones).
+        perturb, perturb_scale: per round, this many more planning calls from perturbed copies of states drawn
+            anywhere on the label tasks' repair rollouts (Gaussian noise, ``perturb_scale`` times each state
+            dimension's spread over those rollouts; ``_perturbed``); 0: none.
     """
 
     tasks: tuple[int, ...] | None = None
@@ -122,9 +165,15 @@ class RepairConfig:
     fit_steps: int = 1500
     batch_size: int = 256
     lr: float = 1e-3
-    reg_weight: float = 1.0
+    reg_weight: float = 0.0
     threshold: float = 10.0
     keep: str = "best"
+    anchors: str = "trajectories"
+    time_shift: int = 2
+    candidates: str = "flagged"
+    perturb: int = 0
+    anchor_tasks: str = "all"
+    perturb_scale: float = 0.5
 
     def validate(self) -> None:
         if self.rounds < 1:
@@ -135,6 +184,17 @@ class RepairConfig:
             raise RepairError(f"--states-per-round must be at least 1, got {self.states_per_round}")
         if self.keep not in KEEP:
             raise RepairError(f"--keep must be one of {', '.join(KEEP)}, got {self.keep!r}")
+        if self.time_shift < 0:
+            raise RepairError(f"--time-shift must be non-negative, got {self.time_shift}")
+        if self.perturb < 0 or not self.perturb_scale >= 0:
+            raise RepairError(f"--perturb and --perturb-scale must be non-negative, got {self.perturb}, "
+                              f"{self.perturb_scale}")
+        if self.anchor_tasks not in ANCHOR_TASKS:
+            raise RepairError(f"--anchor-tasks must be one of {', '.join(ANCHOR_TASKS)}, got {self.anchor_tasks!r}")
+        if self.candidates not in CANDIDATES:
+            raise RepairError(f"--candidates must be one of {', '.join(CANDIDATES)}, got {self.candidates!r}")
+        if self.anchors not in ANCHORS:
+            raise RepairError(f"--anchors must be one of {', '.join(ANCHORS)}, got {self.anchors!r}")
         if self.label not in LABELS:
             raise RepairError(f"--label must be one of {', '.join(LABELS)}, got {self.label!r}")
         if self.fit_steps < 1 or self.batch_size < 1 or not self.lr > 0 or self.reg_weight < 0:
@@ -179,6 +239,7 @@ class RoundRecord:
         planned: planning calls (the subsample).
         labelled_from: states the planner solved from (each a labelled state, or a plan of them).
         skipped: states the planner could not solve from (counted, not labelled).
+        perturbed: planning calls from perturbed copies of rollout states (``perturb``), besides ``planned``.
         labelled: labelled states added this round; labelled_total: aggregated so far.
         regularized: states of the regularization term.
         fit: the fine-tuning log (``certify.agents.finetune.FitLog``) as a dict.
@@ -195,6 +256,7 @@ class RoundRecord:
     planned: int = 0
     labelled_from: int = 0
     skipped: int = 0
+    perturbed: int = 0
     labelled: int = 0
     labelled_total: int = 0
     regularized: int = 0
@@ -288,8 +350,10 @@ def _states_at(ts, traj: np.ndarray, t: np.ndarray) -> np.ndarray:
     return ts.states[ts.state_offsets[traj] + t]
 
 
-def _candidates(ts, result, model: EnvModel, allowed: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-    """(trajectory, t) of every flagged state and every state of a failed episode, of tasks ``allowed``.
+def _candidates(ts, result, model: EnvModel, allowed: Sequence[int],
+                every: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(trajectory, t) of every flagged state and every state of a failed episode, of tasks ``allowed``
+    (``every``: of every episode, solved and certified ones too: DAgger over the whole rollout distribution).
 
     Only states with an action after them (not the last state), that violate no constraint
     and lie outside the goal: the states a corrective action can be planned from.
@@ -298,7 +362,7 @@ def _candidates(ts, result, model: EnvModel, allowed: Sequence[int]) -> tuple[np
 
     cx = counterexamples(result)
     traj, t = [cx.trajectory], [cx.t]
-    for k in np.flatnonzero(~ts.solved):
+    for k in (np.arange(len(ts)) if every else np.flatnonzero(~ts.solved)):
         traj.append(np.full(ts.lengths[k] - 1, k))
         t.append(np.arange(ts.lengths[k] - 1))
     traj, t = np.concatenate(traj).astype(np.int64), np.concatenate(t).astype(np.int64)
@@ -311,6 +375,64 @@ def _candidates(ts, result, model: EnvModel, allowed: Sequence[int]) -> tuple[np
     return traj[ok], t[ok]
 
 
+def _anchors(ts, result, how: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(states, elapsed steps, tasks) whose source actions the keep-close term keeps.
+
+    ``how="states"``: every state of a solved trajectory whose transition the check did not flag
+    (no violation of conditions 1-3 from it); ``how="trajectories"``: every state of a solved
+    trajectory with no violation at all. Only states with an action after them.
+    """
+    flat, traj = ts.transition_index()
+    if how == "trajectories":
+        sel = (ts.solved & (result.trajectory_violations == 0))[traj]
+    else:
+        from verifiers.counterexamples import counterexamples
+
+        cx = counterexamples(result)
+        flagged = np.zeros(ts.states.shape[0], dtype=bool)
+        flagged[ts.state_offsets[cx.trajectory] + cx.t] = True
+        sel = ts.solved[traj] & ~flagged[flat]
+    steps = flat[sel] - ts.state_offsets[traj[sel]]
+    return ts.states[flat[sel]], steps, ts.task_index[traj[sel]]
+
+
+def _perturbed(ts, model: EnvModel, traj: np.ndarray, t: np.ndarray, scale: float,
+               rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Copies of the states (trajectory, t) with Gaussian noise of ``scale`` times each state dimension's spread
+    over those rollouts' states; the (trajectory, t, state) of the copies that violate no constraint and lie
+    outside their task's goal (the others are dropped). No direction is preferred: the noise is isotropic in
+    units of the spread, so it covers the neighbourhood of the label tasks' rollouts, not any other task's."""
+    family = model.family()
+    base = _states_at(ts, traj, t)
+    spread = np.std(ts.states[np.isin(np.repeat(np.arange(len(ts)), ts.lengths), np.unique(traj))], axis=0)
+    noisy = base + rng.normal(size=base.shape) * scale * spread
+    ok = ~np.asarray(model.violates(noisy), dtype=bool)
+    for i in np.unique(ts.task_index[traj]):
+        sel = ts.task_index[traj] == i
+        ok[sel] &= ~np.asarray(family.task(int(i)).goal.contains(noisy[sel]), dtype=bool)
+    return traj[ok], t[ok], noisy[ok]
+
+
+def _time_shifted(states: np.ndarray, steps: np.ndarray, tasks: np.ndarray, targets: np.ndarray,
+                  horizon: dict[int, int], copies: int, rng: np.random.Generator):
+    """The rows plus ``copies`` copies of each at a later elapsed step t + d, d uniform in 0..N_max - N_i.
+
+    The dynamics do not read the clock, so the oracle's (or the source's certified) action at state s
+    is as good at step t + d as at t for any task whose horizon leaves the same steps after it:
+    with N_max the largest horizon of the tasks labels come from (never a held-out task's), a state of
+    task i reached at t is shifted by at most N_max - N_i, so the plan left from it still fits.
+    Only the elapsed-time feature of the observation changes (an agent that observes time).
+    """
+    n = int(steps.size)
+    if n == 0 or copies < 1:
+        return states, steps, tasks, targets
+    n_max = max(horizon.values())
+    room = n_max - np.array([horizon[int(i)] for i in tasks], dtype=np.int64)
+    d = np.floor(rng.random((copies, n)) * (room + 1)).astype(np.int64).reshape(-1)
+    rep = lambda a: np.concatenate([a] + [a] * copies)  # noqa: E731
+    return rep(states), np.concatenate([steps, np.tile(steps, copies) + d]), rep(tasks), rep(targets)
+
+
 def _subsample(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
     """``k`` of ``n`` candidates, uniformly without replacement (so trajectories with more flagged or failed
     states get more labels), in candidate order."""
@@ -318,8 +440,12 @@ def _subsample(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def _label(planner, model: EnvModel, ts, traj: np.ndarray, t: np.ndarray, how: str, seed: int,
-           round_index: int) -> tuple[LabelSet, int]:
-    """Plan from every (trajectory, t) state to its task's goal within the remaining horizon; (labels, skipped)."""
+           round_index: int, starts: np.ndarray | None = None, offset: int = 0) -> tuple[LabelSet, int]:
+    """Plan from every (trajectory, t) state to its task's goal within the remaining horizon; (labels, skipped).
+
+    ``starts``: plan from these states instead (one per (trajectory, t): perturbed copies); ``offset`` keeps
+    their planner seeds apart from the round's other calls.
+    """
     from planners.registry import episode_seed
 
     family = model.family()
@@ -331,10 +457,10 @@ def _label(planner, model: EnvModel, ts, traj: np.ndarray, t: np.ndarray, how: s
         if remaining < 1:
             skipped += 1
             continue
-        start = _states_at(ts, np.array([j]), np.array([tj]))[0]
+        start = _states_at(ts, np.array([j]), np.array([tj]))[0] if starts is None else starts[k]
         try:
             res = planner.plan(start, dataclasses.replace(task, horizon=remaining),
-                               seed=episode_seed(seed, task.index, 1000 * round_index + k))
+                               seed=episode_seed(seed, task.index, 1000 * round_index + offset + k))
         except (RuntimeError, ValueError, ArithmeticError):  # a solver's failure on one state skips that state
             skipped += 1
             continue
@@ -493,6 +619,10 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
     labels = LabelSet.empty(model.state_dim, model.action_dim)
     reg_obs = reg_targets = None
     reg_count = 0
+    # time-shifted copies only change what an agent that observes elapsed time sees
+    shift = config.time_shift > 0 and bool(getattr(tunable.loaded.policy, "observes_time", False))
+    horizon = {i: family.task(i).horizon for i in label_tasks}
+    shift_rng = np.random.default_rng([config.seed, 14, 1])
     for r in range(1, config.rounds + 1):
         t0 = time.perf_counter()
         current = tunable.agent(name=f"round{r - 1}")
@@ -501,23 +631,36 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
         ts, check = _rollout_check(current, model, bundle, label_tasks, config.repair_episodes,
                                    config.repair_seed(r), config.threshold, report_dir / f"round{r}" / "repair",
                                    current.name)
-        if reg_obs is None:  # the source agent's own solved, certified trajectories: keep its actions there
-            good = ts.solved & (check.result.trajectory_violations == 0)
-            flat, traj = ts.transition_index()
-            sel = good[traj]
-            steps = flat[sel] - ts.state_offsets[traj[sel]]
-            reg_obs = tunable.observations(ts.states[flat[sel]], steps, ts.task_index[traj[sel]])
-            reg_targets = tunable.mean_output(reg_obs)
-            reg_count = int(sel.sum())
+        if reg_obs is None and config.reg_weight > 0:  # the source's own certified states: keep its actions there
+            states, steps, task_of = _anchors(ts, check.result, config.anchors)
+            if config.anchor_tasks == "train":  # only the training tasks' states keep the source's actions
+                on = np.isin(task_of, train_tasks)
+                states, steps, task_of = states[on], steps[on], task_of[on]
+            reg_targets = tunable.mean_output(tunable.observations(states, steps, task_of))
+            if shift:  # the same states seen later, with the source's action there
+                states, steps, task_of, reg_targets = _time_shifted(states, steps, task_of, reg_targets, horizon,
+                                                                    config.time_shift, shift_rng)
+            reg_obs = tunable.observations(states, steps, task_of)
+            reg_count = int(steps.size)
         cand_traj, cand_t = _candidates(ts, check.result, model, label_tasks)
         if cand_traj.size == 0 and len(labels):  # clean on its repair rollouts: more cloning would only drift
             _say(notify, f"round {r}: no flagged or failed state in the repair rollouts; stopping after round {r - 1}")
             record["stopped_early"] = r - 1
             break
+        if config.candidates == "all":  # labels from anywhere on the rollouts, not only where they went wrong
+            cand_traj, cand_t = _candidates(ts, check.result, model, label_tasks, every=True)
 
         # 3. label: the oracle's corrective actions from a subsample of the candidates
         pick = _subsample(cand_traj.size, config.states_per_round, rng)
         new, skipped = _label(planner, model, ts, cand_traj[pick], cand_t[pick], config.label, config.seed, r)
+        n_perturbed = 0
+        if config.perturb:  # and from perturbed copies of states anywhere on the label tasks' rollouts
+            every_traj, every_t = _candidates(ts, check.result, model, label_tasks, every=True)
+            near = _subsample(every_traj.size, config.perturb, rng)
+            p_traj, p_t, p_states = _perturbed(ts, model, every_traj[near], every_t[near], config.perturb_scale, rng)
+            more, more_skipped = _label(planner, model, ts, p_traj, p_t, config.label, config.seed, r,
+                                        starts=p_states, offset=500)
+            new, skipped, n_perturbed = new.extend(more), skipped + more_skipped, int(p_traj.size)
         labels = labels.extend(new)
         files.append(labels.save(report_dir / "labels.npz"))
         _say(notify, f"round {r}: {cand_traj.size} candidate states, planned from {pick.size}, {skipped} skipped, "
@@ -527,8 +670,13 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
                               f"candidate states ({cand_traj.size} found): nothing to fine-tune on")
 
         # 4. fine-tune on everything labelled so far, regularized towards the source's actions
-        obs = tunable.observations(labels.states, labels.steps, labels.task_index)
-        fit = tunable.fit(obs, tunable.to_policy_units(labels.actions), reg_obs, reg_targets,
+        fit_states, fit_steps, fit_tasks, fit_actions = labels.states, labels.steps, labels.task_index, labels.actions
+        if shift:
+            fit_states, fit_steps, fit_tasks, fit_actions = _time_shifted(fit_states, fit_steps, fit_tasks,
+                                                                          fit_actions, horizon, config.time_shift,
+                                                                          shift_rng)
+        obs = tunable.observations(fit_states, fit_steps, fit_tasks)
+        fit = tunable.fit(obs, tunable.to_policy_units(fit_actions), reg_obs, reg_targets,
                           steps=config.fit_steps, batch_size=config.batch_size, lr=config.lr,
                           reg_weight=config.reg_weight, seed=config.seed * 1000 + r)
 
@@ -540,7 +688,8 @@ def repair(agent_path: str | os.PathLike, model: EnvModel, output: str | os.Path
                            f"round{r}")
         rounds.append(RoundRecord(r, scores["train"], scores["test"], scores["holdout"], scores["validation"],
                                   candidates=int(cand_traj.size),
-                                  planned=int(pick.size), labelled_from=int(pick.size - skipped), skipped=int(skipped),
+                                  planned=int(pick.size), perturbed=n_perturbed,
+                                  labelled_from=int(pick.size + n_perturbed - skipped), skipped=int(skipped),
                                   labelled=len(new), labelled_total=len(labels), regularized=reg_count,
                                   fit=asdict(fit), seconds=time.perf_counter() - t0, zip=str(round_zip)))
         files.append(round_zip)

@@ -226,3 +226,117 @@ def test_vecnormalize_statistics_are_applied_and_carried_over(tmp_path, cert_pat
     stock = PPO.load(run.output, device="cpu")
     np.testing.assert_allclose(repaired.policy(parking.observe(states)),
                                stock.predict(expected.astype(np.float32), deterministic=True)[0], atol=1e-5)
+
+
+def test_anchors_are_the_unflagged_states_of_solved_rollouts(tmp_path, cert_path, parking):
+    """--anchors states keeps every unflagged state of a solved rollout; trajectories only wholly certified ones."""
+    from certify.agents import load_agent
+    from certify.certificates import load_certificate
+    from certify.evaluation import check_trajectories
+    from certify.repair import _anchors
+    from verifiers.counterexamples import counterexamples
+
+    ts = load_agent(str(PPO_TIME), parking).rollout(parking, [4, 16, 18], episodes=2, seed=0)
+    run = check_trajectories(ts, load_certificate(cert_path), tmp_path, plots=False)
+    states, steps, tasks = _anchors(ts, run.result, "states")
+    whole, _, _ = _anchors(ts, run.result, "trajectories")
+    flat, traj = ts.transition_index()
+    assert states.shape[0] == steps.size == tasks.size > 0 and whole.shape[0] <= states.shape[0]
+    cx = counterexamples(run.result)
+    flagged = {tuple(s) for s in ts.states[ts.state_offsets[cx.trajectory] + cx.t]}
+    assert not flagged & {tuple(s) for s in states}  # no flagged state is kept
+    assert set(np.unique(tasks)) <= set(np.unique(ts.task_index[ts.solved]))  # of solved rollouts only
+    certified = ts.solved & (run.result.trajectory_violations == 0)
+    assert whole.shape[0] == int(certified[traj].sum())
+
+
+def test_bad_anchors_are_one_line_exit_2(tmp_path, cert_path, capsys):
+    assert main(_short(tmp_path, cert_path, "--anchors", "everywhere")) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--anchors must be one of states, trajectories" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_time_shifted_copies_stay_within_the_largest_horizon_of_the_label_tasks():
+    from certify.repair import _time_shifted
+
+    horizon = {0: 80, 5: 130, 12: 200}
+    states = np.arange(12, dtype=float).reshape(6, 2)
+    steps = np.array([0, 40, 79, 0, 100, 199])
+    tasks = np.array([0, 0, 0, 5, 5, 12])
+    targets = -states
+    s, t, k, a = _time_shifted(states, steps, tasks, targets, horizon, 3, np.random.default_rng(0))
+    assert len(s) == len(t) == len(k) == len(a) == 4 * 6
+    np.testing.assert_array_equal(s[:6], states)  # the originals first, unchanged
+    np.testing.assert_array_equal(t[:6], steps)
+    np.testing.assert_array_equal(s.reshape(4, 6, 2), np.broadcast_to(states, (4, 6, 2)))
+    np.testing.assert_array_equal(a.reshape(4, 6, 2), np.broadcast_to(targets, (4, 6, 2)))
+    d = (t - np.tile(steps, 4)).reshape(4, 6)
+    room = 200 - np.array([horizon[i] for i in tasks])
+    assert (d >= 0).all() and (d <= room).all() and (d[1:, 5] == 0).all()  # task 12 has no room left
+    assert (t - np.tile(steps, 4) + np.array([horizon[i] for i in np.tile(tasks, 4)]) <= 200).all()
+    same = _time_shifted(states, steps, tasks, targets, horizon, 0, np.random.default_rng(0))
+    assert all(x is y for x, y in zip(same, (states, steps, tasks, targets), strict=True))
+
+
+def test_bad_time_shift_is_one_line_exit_2(tmp_path, cert_path, capsys):
+    assert main(_short(tmp_path, cert_path, "--time-shift", "-1")) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--time-shift must be non-negative" in err, err
+
+
+def test_candidates_all_adds_every_state_of_the_allowed_rollouts(tmp_path, cert_path, parking):
+    from certify.agents import load_agent
+    from certify.certificates import load_certificate
+    from certify.evaluation import check_trajectories
+    from certify.repair import _candidates
+
+    ts = load_agent(str(PPO_TIME), parking).rollout(parking, [4, 16, 18], episodes=1, seed=0)
+    run = check_trajectories(ts, load_certificate(cert_path), tmp_path, plots=False)
+    few = set(zip(*_candidates(ts, run.result, parking, [4, 18]), strict=True))
+    every = set(zip(*_candidates(ts, run.result, parking, [4, 18], every=True), strict=True))
+    assert few <= every and len(every) > len(few)
+    assert {int(ts.task_index[j]) for j, _ in every} == {4, 18}  # never a task outside the allowed ones
+    solved4 = int(np.flatnonzero(ts.task_index == 4)[0])
+    assert ts.solved[solved4] and {t for j, t in every if j == solved4} == set(range(ts.lengths[solved4] - 1))
+
+
+def test_bad_candidates_are_one_line_exit_2(tmp_path, cert_path, capsys):
+    assert main(_short(tmp_path, cert_path, "--candidates", "some")) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--candidates must be one of flagged, all" in err, err
+
+
+def test_perturbed_labels_are_planned_from_safe_copies_of_allowed_rollout_states(tmp_path, cert_path, parking):
+    from certify.agents import load_agent
+    from certify.certificates import load_certificate
+    from certify.evaluation import check_trajectories
+    from certify.repair import RepairConfig, _candidates, _perturbed, repair
+
+    ts = load_agent(str(PPO_TIME), parking).rollout(parking, [4, 16, 18], episodes=1, seed=0)
+    run = check_trajectories(ts, load_certificate(cert_path), tmp_path / "check", plots=False)
+    traj, t = _candidates(ts, run.result, parking, [4, 18], every=True)
+    p_traj, p_t, states = _perturbed(ts, parking, traj, t, 0.5, np.random.default_rng(0))
+    assert 0 < p_traj.size <= traj.size and set(np.unique(ts.task_index[p_traj])) <= {4, 18}
+    assert not np.asarray(parking.violates(states)).any()
+    assert not np.allclose(states, ts.states[ts.state_offsets[p_traj] + p_t])
+    none = _perturbed(ts, parking, traj, t, 0.0, np.random.default_rng(0))[2]
+    np.testing.assert_array_equal(none, ts.states[ts.state_offsets[traj] + t][:len(none)])
+
+    config = RepairConfig(tasks=(17, 18, 19), holdout=(19,), rounds=1, episodes=1, repair_episodes=1,
+                          states_per_round=2, perturb=3, fit_steps=5, keep="last", anchors="states",
+                          anchor_tasks="train")
+    out = repair(PPO_TIME, parking, tmp_path / "r.zip", certificate=cert_path, config=config)
+    r1 = out.rounds[1]
+    assert 0 < r1.perturbed <= 3 and r1.labelled_from + r1.skipped == r1.planned + r1.perturbed
+    labels = np.load(out.report_dir / "labels.npz")
+    assert 19 not in set(np.unique(labels["task_index"]))  # perturbed copies keep their own (allowed) task
+
+
+@pytest.mark.parametrize(("option", "value", "words"), [
+    ("--anchor-tasks", "test", "--anchor-tasks must be one of all, train"),
+    ("--perturb", "-2", "--perturb and --perturb-scale must be non-negative")])
+def test_bad_anchor_tasks_and_perturb_are_one_line_exit_2(tmp_path, cert_path, capsys, option, value, words):
+    assert main(_short(tmp_path, cert_path, option, value)) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and words in err, err

@@ -69,10 +69,25 @@ def repair_command(
     planner: str = typer.Option("casadi", "--planner", help="oracle planner"),
     fit_steps: int = typer.Option(1500, "--fit-steps", min=1, help="fine-tuning gradient steps per round"),
     lr: float = typer.Option(1e-3, "--lr", min=0.0, help="fine-tuning learning rate (cosine-decayed to 0)"),
-    reg_weight: float = typer.Option(1.0, "--reg-weight", min=0.0, help="weight of keeping the source's actions "
-                                     "on its solved, certified trajectories"),
+    reg_weight: float = typer.Option(0.0, "--reg-weight", min=0.0, help="weight of keeping the source's actions "
+                                     "on its own certified states (--anchors); 0, the default, measured to "
+                                     "generalize to held-out tasks, where a positive weight does not"),
     keep: str = typer.Option("best", "--keep", help="which round's agent to write: best (on validation rollouts, "
                              "never the evaluation) or last"),
+    anchors: str = typer.Option("trajectories", "--anchors", help="where the source's actions are kept: states "
+                                "(every unflagged state of its solved rollouts) or trajectories (its solved "
+                                "rollouts with no violation at all)"),
+    time_shift: int = typer.Option(2, "--time-shift", help="for agents that observe elapsed time: this many "
+                                   "copies of each labelled and anchor state at later steps (within the largest "
+                                   "horizon of the tasks labels come from)"),
+    candidates: str = typer.Option("flagged", "--candidates", help="where labels are planned from: flagged "
+                                   "(flagged states, failed episodes) or all (every state of the repair rollouts)"),
+    perturb: int = typer.Option(0, "--perturb", help="per round, planning calls from perturbed copies of states "
+                                "anywhere on the label tasks' repair rollouts (besides --states-per-round)"),
+    perturb_scale: float = typer.Option(0.5, "--perturb-scale", help="the perturbation's standard deviation, in "
+                                        "units of each state dimension's spread over those rollouts"),
+    anchor_tasks: str = typer.Option("all", "--anchor-tasks", help="whose states are anchors: all (training and "
+                                     "repair tasks) or train (training tasks only)"),
     threshold: float = typer.Option(10.0, "--threshold", min=0.0, max=100.0, help="pass at most this violation %"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress output"),
 ) -> None:
@@ -90,7 +105,9 @@ def repair_command(
     config = RepairConfig(tasks=tuple(indices), holdout=tuple(held), rounds=rounds, seed=seed, episodes=episodes,
                           repair_episodes=repair_episodes,
                           states_per_round=states, label=label, planner=planner, fit_steps=fit_steps, lr=lr,
-                          reg_weight=reg_weight, threshold=threshold, keep=keep)
+                          reg_weight=reg_weight, threshold=threshold, keep=keep, anchors=anchors,
+                          time_shift=time_shift, candidates=candidates,
+                          perturb=perturb, perturb_scale=perturb_scale, anchor_tasks=anchor_tasks)
     run = repair(agent, model, output, certificate=certificate, config=config, report_dir=report_dir,
                  notify=callbacks(quiet)["notify"])
     console.print(rounds_table(run.rounds, run.kept))
