@@ -270,7 +270,8 @@ def sound_margins(eps: np.ndarray, gap: np.ndarray, horizon: np.ndarray) -> bool
 
 
 def eps_of_tasks(eps: Any, task_index: np.ndarray) -> np.ndarray:
-    """eps_i for an array of task indices, calling ``eps(i)`` once per distinct task."""
+    """eps_i for an array of task indices, calling ``eps(i)`` once per distinct task (any per-task number:
+    the horizons N_i too, with ``family.horizon``)."""
     task_index = np.asarray(task_index, dtype=np.int64)
     uniq, inv = np.unique(task_index, return_inverse=True)
     return np.array([float(eps(int(i))) for i in uniq], dtype=np.float64)[inv.reshape(task_index.shape)]

@@ -362,10 +362,7 @@ class Certificate:
         """N_i per state (float64) where the parameterization reads it, else None."""
         if not getattr(self.parameterization, "needs_horizon", False):
             return None
-        task_of_state = np.asarray(task_of_state, dtype=np.int64).reshape(-1)
-        uniq, inv = np.unique(task_of_state, return_inverse=True)
-        n = np.array([float(self.family.horizon(int(i))) for i in uniq], dtype=np.float64)
-        return torch.from_numpy(n[inv.reshape(-1)] if uniq.size else np.zeros(0))
+        return torch.from_numpy(eps_of_tasks(self.family.horizon, np.asarray(task_of_state).reshape(-1)))
 
     def values_at(self, states: np.ndarray, task_index: int | np.ndarray, *, reach_avoid: bool = True,
                   unsafe: np.ndarray | None = None) -> np.ndarray:

@@ -48,6 +48,7 @@ from certify.conditions import (
     decrease_margin,
     decrease_transitions,
     default_slack,
+    eps_of_tasks,
     violated,
 )
 from certify.errors import InvalidValueError
@@ -259,7 +260,7 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
     ranged = par.value_range(np.zeros(1, np.int64)) is not None
     deadline = rule.deadline and ranged  # the deadline reads C against the level range
     step2 = (first + 1 - ts.state_offsets[traj]).astype(np.float64)  # t of s_{j+1}
-    horizon2 = np.array([float(family.horizon(int(i))) for i in tr_task], dtype=np.float64)
+    horizon2 = eps_of_tasks(family.horizon, tr_task)  # N_i per transition, one call per task
     tight = (cfg.tight if cfg.tight is not None else (0.01 if par.name == "togo" else 0.0)) if ranged else 0.0
     if 3 in par.by_construction:
         last3, first3 = np.zeros(0, np.int64), np.zeros(0, np.int64)
@@ -279,8 +280,7 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
     horizons = cert.horizons(task_of_state)
     t_gap_state = torch.from_numpy(np.asarray(rule.level_gap(task_of_state), dtype=np.float64))
     t_low_state = torch.from_numpy(1.0 / (2.0 + task_of_state.astype(np.float64)))
-    uniq, inv = np.unique(task_of_state, return_inverse=True)
-    t_horizon_state = torch.from_numpy(np.array([float(family.horizon(int(i))) for i in uniq])[inv.reshape(-1)])
+    t_horizon_state = torch.from_numpy(eps_of_tasks(family.horizon, task_of_state))
     t_last3, t_first3 = torch.from_numpy(last3), torch.from_numpy(first3)
     t_eps3, t_w3 = torch.from_numpy(eps3), torch.from_numpy(w3)
     layouts = sequence_layouts(ts, cfg.feed) if spec.factory.sequential else []
@@ -345,7 +345,7 @@ def count_training_violations(cert: Certificate, ts: TrajectorySet) -> int:
     rule = getattr(cert, "margins", None)
     if getattr(rule, "deadline", False) and cert.bounds(np.zeros(1, np.int64)) is not None:
         task = ts.task_index[traj].astype(np.float64)
-        horizon = np.array([float(cert.family.horizon(int(i))) for i in ts.task_index[traj]], dtype=np.float64)
+        horizon = eps_of_tasks(cert.family.horizon, ts.task_index[traj])
         step = (first + 1 - ts.state_offsets[traj]).astype(np.float64)
         margin = np.minimum(margin, deadline_margin(c[first + 1], task, step, horizon))
     n = int(np.sum(violated(margin)))
