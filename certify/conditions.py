@@ -292,6 +292,25 @@ def deadline_margin(c: Any, i: Any, t: Any, horizon: Any) -> Any:
     return 1.0 / (2.0 + i) + level_gap(i) * (1.0 - t / horizon) - c
 
 
+def successor_steps(ts: TrajectorySet, state: np.ndarray, traj: np.ndarray) -> np.ndarray:
+    """t of s_{j+1} (float64) for transitions given by the flat index ``state`` of s_j and their trajectory."""
+    return (np.asarray(state) + 1 - ts.state_offsets[np.asarray(traj)]).astype(np.float64)
+
+
+def condition2_margins(c: np.ndarray, ts: TrajectorySet, state: np.ndarray, traj: np.ndarray, eps: np.ndarray,
+                       horizon: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """(condition-2 margin, deadline violated) of transitions (s_j = flat ``state``, trajectory ``traj``, eps_i
+    ``eps``) from C at every state ``c`` (numpy): the decrease margin, and with ``horizon`` (N_i per transition:
+    a rule that checks the deadline) the smaller of it and the deadline margin of s_{j+1}, with the mask of
+    transitions that break the deadline (None without)."""
+    margin = decrease_margin(c[state], c[state + 1], eps)
+    if horizon is None:
+        return margin, None
+    dl = deadline_margin(c[state + 1], ts.task_index[traj].astype(np.float64), successor_steps(ts, state, traj),
+                         horizon)
+    return np.minimum(margin, dl), violated(dl)
+
+
 def boundary_margin(c_last: Any, c_first: Any) -> Any:
     """Condition 3: C(last state of task i, i) - C(first state of task i+1, i+1) (the definition's strict
     decrease, no eps)."""

@@ -89,7 +89,7 @@ from certify.certificates.models import Certificate, CertificateError
 from certify.conditions import (
     boundary_margin,
     boundary_pairs,
-    deadline_margin,
+    condition2_margins,
     decrease_margin,
     decrease_transitions,
     effective_goal,
@@ -194,7 +194,7 @@ class CheckResult:
         reach_avoid: whether the reach-avoid view was on (not ``plain``).
         unsafe_known: whether an unsafe-set predicate was known.
         sound: whether a theorem of ``certify.conditions`` applies (structured, reach-avoid with a known
-            unsafe set, epsV_i >= 1/N_i on every task checked).
+            unsafe set, and epsV_i >= 1/N_i on every task checked or the deadline).
         fraction: the margin rule's f, where the certificate has a rule.
         deadline: whether the rule's deadline was checked (``MarginRule.deadline``, structured certificates).
         deadline2: which recorded transitions break the deadline (a part of their condition-2 violation).
@@ -461,16 +461,12 @@ def check(cert: Certificate | CertificateLike, ts: TrajectorySet, family: TaskFa
     state2, traj2, checked2 = decrease_transitions(ts, ra_unsafe)
     eps_traj = cert.eps_of(ts.task_index)
     eps2 = eps_traj[traj2]  # per trajectory, then per transition
-    margin2 = np.where(checked2, decrease_margin(values[state2], values[state2 + 1], eps2), np.nan)
     horizon = _per_trajectory(family.horizon, ts.task_index)
     rule = getattr(cert, "margins", None)
     deadline = bool(getattr(rule, "deadline", False)) and structured  # it reads C against the level range
-    deadline2 = None
-    if deadline:
-        step = (state2 + 1 - ts.state_offsets[traj2]).astype(np.float64)  # t of s_{j+1}
-        dl = deadline_margin(values[state2 + 1], ts.task_index[traj2].astype(np.float64), step, horizon[traj2])
-        deadline2 = checked2 & violated(dl)
-        margin2 = np.where(checked2, np.minimum(margin2, dl), np.nan)
+    margin2, late = condition2_margins(values, ts, state2, traj2, eps2, horizon[traj2] if deadline else None)
+    margin2 = np.where(checked2, margin2, np.nan)
+    deadline2 = None if late is None else checked2 & late
     if has_top and structured:
         into = unsafe_mask[state2 + 1]
         if not np.all(violated(margin2[into])):  # implied by the bounds; asserted like them

@@ -44,11 +44,13 @@ from certify.conditions import (
     MarginRule,
     boundary_margin,
     boundary_pairs,
+    condition2_margins,
     deadline_margin,
     decrease_margin,
     decrease_transitions,
     default_slack,
     eps_of_tasks,
+    successor_steps,
     violated,
 )
 from certify.errors import InvalidValueError
@@ -259,7 +261,7 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
     # the calibrated slope needs a level range (structured): the paper's C has no range to span
     ranged = par.value_range(np.zeros(1, np.int64)) is not None
     deadline = rule.deadline and ranged  # the deadline reads C against the level range
-    step2 = (first + 1 - ts.state_offsets[traj]).astype(np.float64)  # t of s_{j+1}
+    step2 = successor_steps(ts, first, traj)
     horizon2 = eps_of_tasks(family.horizon, tr_task)  # N_i per transition, one call per task
     tight = (cfg.tight if cfg.tight is not None else (0.01 if par.name == "togo" else 0.0)) if ranged else 0.0
     if 3 in par.by_construction:
@@ -341,13 +343,10 @@ def count_training_violations(cert: Certificate, ts: TrajectorySet) -> int:
     c = cert.values(ts)
     first, traj, checked = decrease_transitions(ts)
     first, traj = first[checked], traj[checked]
-    margin = decrease_margin(c[first], c[first + 1], cert.eps_of(ts.task_index[traj]))
     rule = getattr(cert, "margins", None)
-    if getattr(rule, "deadline", False) and cert.bounds(np.zeros(1, np.int64)) is not None:
-        task = ts.task_index[traj].astype(np.float64)
-        horizon = eps_of_tasks(cert.family.horizon, ts.task_index[traj])
-        step = (first + 1 - ts.state_offsets[traj]).astype(np.float64)
-        margin = np.minimum(margin, deadline_margin(c[first + 1], task, step, horizon))
+    deadline = getattr(rule, "deadline", False) and cert.bounds(np.zeros(1, np.int64)) is not None
+    horizon = eps_of_tasks(cert.family.horizon, ts.task_index[traj]) if deadline else None
+    margin, _ = condition2_margins(c, ts, first, traj, cert.eps_of(ts.task_index[traj]), horizon)
     n = int(np.sum(violated(margin)))
     pairs = boundary_pairs(ts)
     return n + int(np.sum(violated(boundary_margin(c[pairs.last_state], c[pairs.first_state]))))
