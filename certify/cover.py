@@ -32,6 +32,14 @@ seeded ``certify.tasks.start_states`` every rollout uses):
      start distributions are part of the family's definition, known before testing;
      no test-task trajectory is used.
 
+   and, beside the planned starts, ``run:NAME`` (``CoverConfig.scripted_runs``): each
+   scripted baseline's own rollout from the nominal start, kept if it solved its task
+   and fits the margin rule (``scripted_runs``). A closed-loop controller that solves a
+   training task is an oracle of it, and its run is one consistent time-to-go from start
+   to goal, by another path than the optimizer's (Reacher's joint-swing is about twice
+   as fast as the planners' plans); without these, the solving runs of agents that move
+   like it were flagged (measured, ``docs/research.md`` section 7).
+
 2. planning: every start is planned to G_i with the first planner of
    ``CoverConfig.planners`` that applies (the joint-space OMPL planner on Reacher,
    CasADi elsewhere), the others tried in order where it gives no feasible plan of a
@@ -161,6 +169,8 @@ class CoverConfig:
         shorten: rounds of re-planning under a shorter horizon (0: keep the first plan).
         shorten_ratio: each round asks for a plan of at most this times the best length so far.
         planner_settings: extra settings per planner name (``planners.registry.get_planner``).
+        scripted_runs: also train on the scripted baselines' own solving rollouts from the nominal starts
+            (closed-loop oracles of the training tasks; source "run:NAME").
         refit: rounds of ``train_on_cover``'s refit (cover plans the trained certificate violates are
             dropped and it is retrained; nominal plans are never dropped).
     """
@@ -176,6 +186,7 @@ class CoverConfig:
     shorten: int = 0
     shorten_ratio: float = 0.85
     refit: int = 5
+    scripted_runs: bool = True
     planner_settings: dict = field(default_factory=lambda: {"ompl": {"time_limit": 2.0}})
 
     def __post_init__(self) -> None:
@@ -306,6 +317,35 @@ def _scripted_states(model: EnvModel, tasks: Sequence[int], episodes: int, seed:
             for name in scripted_names(model.name) if name != RANDOM}
 
 
+def scripted_runs(scripted: dict[str, TrajectorySet], first_episode: int, fraction: float, slack: float,
+                  family: TaskFamily) -> list[PlannedStart]:
+    """The scripted baselines' own rollouts from the nominal starts, as cover trajectories (source "run:NAME").
+
+    A closed-loop controller that solves a training task is an oracle of it, and its rollout is a
+    consistent time-to-go (one controller from start to goal), so it is training data in Definition
+    3.2's sense. Kept if it solved its task and ``feasible`` (k = 0); failed or infeasible runs are
+    recorded as dropped. Episodes are numbered from ``first_episode`` on (after the planned starts' blocks):
+    never a nominal start's number, so the condition-3 pairing by episode leaves them out.
+    """
+    out = []
+    for name, ts in sorted(scripted.items()):
+        for k in range(len(ts)):
+            i = int(ts.task_index[k])
+            traj = ts[k]
+            cs = CoverStart(i, f"run:{name}", np.asarray(traj.states[0], float), episode=first_episode + len(out))
+            checked = checked_transitions(traj)
+            if not bool(ts.solved[k]):
+                reason = f"scripted:{name} did not solve it"
+            elif not feasible(checked, family.horizon(i), fraction, slack):
+                reason = (f"infeasible for the margin rule: (1 + slack) f l / N_i = (1 + {slack:g}) {fraction:.6g} "
+                          f"{checked} / {family.horizon(i)} >= 1 - 2 delta")
+            else:
+                reason = ""
+            keep = traj if not reason else None
+            out.append(PlannedStart(cs, keep, traj, f"scripted:{name}", traj.n_transitions, checked, reason, 0.0))
+    return out
+
+
 # --- planning --------------------------------------------------------------------------------------------------
 @dataclass
 class PlannedStart:
@@ -410,11 +450,17 @@ def plan_start(planners: _Planners, cs: CoverStart, task: ReachTask, seed: int, 
 
 
 def cover_starts(model: EnvModel, config: CoverConfig, nominal: Sequence[tuple[int, int, np.ndarray, Trajectory]],
-                 episodes: int, seed: int) -> list[CoverStart]:
-    """The off-path starts of every nominal (task, episode, start, planned trajectory), seeded (module docstring)."""
+                 episodes: int, seed: int, scripted: dict[str, TrajectorySet] | None = None) -> list[CoverStart]:
+    """The off-path starts of every nominal (task, episode, start, planned trajectory), seeded (module docstring).
+
+    ``scripted``: the scripted baselines' rollouts from the nominal starts (``_scripted_states``), if made already.
+    """
     family = model.family()
     tasks = sorted({i for i, _, _, _ in nominal})
-    scripted = _scripted_states(model, tasks, episodes, seed) if config.scripted else {}
+    if not config.scripted:
+        scripted = {}
+    elif scripted is None:
+        scripted = _scripted_states(model, tasks, episodes, seed)
     relative = (new_relative_starts(model, family, episodes, seed, config.relative_margin) if config.relative
                 else np.zeros((0, model.state_dim)))
     out: list[CoverStart] = []
@@ -502,7 +548,9 @@ def oracle_cover(model: EnvModel, config: CoverConfig | None = None, episodes: i
         results.append(res)
         # off-path starts follow the nominal plan, kept or not: its actions describe the manoeuvre
         nominal.append((i, e, np.asarray(start, float), res.planned))
-    extra = cover_starts(model, config, nominal, episodes, seed)
+    scripted = (_scripted_states(model, train, episodes, seed) if config.scripted or config.scripted_runs
+                else {})
+    extra = cover_starts(model, config, nominal, episodes, seed, scripted)
     block = max([sum(1 for c in extra if c.task_index == i) for i in train] + [1])
     count = dict.fromkeys(train, 0)
     total[0] += len(extra)
@@ -511,6 +559,8 @@ def oracle_cover(model: EnvModel, config: CoverConfig | None = None, episodes: i
         count[cs.task_index] += 1
         results.append(plan_one(cs))
         tick()
+    if config.scripted_runs:
+        results += scripted_runs(scripted, episodes + len(train) * block, fraction, slack, family)
     return _assemble(model, config, results, episodes, seed, fraction, slack, time.perf_counter() - t0)
 
 

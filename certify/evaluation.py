@@ -231,8 +231,11 @@ class OracleCertificateConfig:
 
         # the resolved training defaults too: a changed default (margin rule, slack) must not hit an old cache
         training = asdict(TrainingConfig.from_kwargs(**self.training))
+        # and what the family lets certificates read: a changed default must not hit an old cache either
+        inputs = model.family().progress_coordinates
+        extra = {} if inputs is None else {"inputs": list(inputs)}  # (keeps the other envs' keys as they were)
         blob = json.dumps({"config": asdict(self), "training": training, "model": model.describe(),
-                           "certify": __version__},
+                           "certify": __version__, **extra},
                           sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()
 

@@ -131,6 +131,10 @@ class TaskFamily:
         n_tasks: how many tasks the default evaluation uses (tasks n_train..n_tasks-1 test).
         relative: optional map (states, i) -> task-relative coordinates.
         params: the constants that define the family, for file metadata.
+        progress_coordinates: the state coordinates (after the relative map) a time-to-go depends on under the
+            environment's dynamics model, the ones certificates read by default (``FeatureMap.inputs``); None:
+            all. Fetch: the gripper position, since its model's successor position does not depend on the
+            velocity coordinates (p' = p + 0.05 clip(a)).
     """
 
     name: str
@@ -143,6 +147,7 @@ class TaskFamily:
     n_tasks: int
     relative: Callable[[np.ndarray, int], np.ndarray] | None = None
     params: dict = field(default_factory=dict)
+    progress_coordinates: tuple[int, ...] | None = None
 
     def task(self, i: int) -> ReachTask:
         """Task i, obtained by applying the update functions i times to the base task."""

@@ -46,3 +46,22 @@ def test_seed_must_be_non_negative(sets, tmp_path, capsys):
     assert main(["train", "--trajectories", str(sets / "follower.npz"), "--seed", "-1", "-o",
                  str(tmp_path / "c.pt")]) == 2
     assert "'--seed'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("inputs", "says"), [("x,y", "--inputs: expected family, all"),
+                                              ("0,-1", "--inputs: state coordinates are non-negative"),
+                                              ("0,9", "certificate inputs [0, 9] must be coordinates 0..3")])
+def test_bad_inputs_are_one_line_and_exit_2(sets, tmp_path, capsys, inputs, says):
+    assert main(["train", "--trajectories", str(sets / "follower.npz"), "--inputs", inputs, "--max-steps", "5", "--min-steps", "0",
+                 "-o", str(tmp_path / "c.pt")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert says in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "c.pt").exists()
+
+
+def test_inputs_pick_the_coordinates_read(sets, tmp_path):
+    from certify.certificates import load_certificate
+
+    assert main(["train", "--trajectories", str(sets / "follower.npz"), "--inputs", "0,1", "--max-steps", "5",
+                 "--min-steps", "0", "-q", "-o", str(tmp_path / "c.pt")]) == 0
+    assert load_certificate(tmp_path / "c.pt").features.inputs == (0, 1)

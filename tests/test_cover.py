@@ -164,3 +164,33 @@ def test_the_default_cover_of_every_env_solves_and_is_feasible(env):
         assert traj.solved and traj.goal_mask[-1]
         assert feasible(k + checked_transitions(traj), family.task(traj.task_index).horizon, rule["fraction"],
                         rule["slack"])
+
+
+def test_scripted_runs_are_solving_feasible_cover_trajectories_apart_from_the_nominal_episodes(parking, small_cover):
+    from certify.agents import load_agent
+
+    cover = small_cover.meta["cover"]
+    sources = np.asarray(cover["source"])
+    runs = np.flatnonzero(sources == "run:path-follower")
+    family = parking.family()
+    # the path-follower from the nominal starts: kept where it solved within the rule's room, else dropped
+    ts = load_agent("scripted:path-follower", parking).rollout(parking, family.train_indices, episodes=1, seed=0)
+    expect = [k for k in range(len(ts)) if ts.solved[k] and feasible(
+        checked_transitions(ts[k]), family.horizon(int(ts.task_index[k])), sound_fraction(), 0.25)]
+    assert len(runs) == len(expect) > 0
+    for k, j in zip(runs, expect, strict=True):
+        np.testing.assert_array_equal(small_cover[int(k)].states, ts[j].states)
+    dropped = [d for d in cover["dropped"] if d["source"] == "run:path-follower"]
+    assert len(dropped) == len(ts) - len(expect)
+    episodes = np.asarray(small_cover.meta["episode_of"])
+    pairs = set(zip(small_cover.task_index.tolist(), episodes.tolist(), strict=True))
+    assert episodes[runs].min() >= 1 and len(pairs) == len(episodes)  # the nominal starts are episode 0
+    assert "run:path-follower" in cover["counts"]
+
+
+def test_no_scripted_runs_when_switched_off(parking):
+    import dataclasses
+
+    cover = oracle_cover(parking, dataclasses.replace(SMALL, random=0, perturbed=0, scripted_runs=False),
+                         episodes=1, seed=0)
+    assert not any(s.startswith("run:") for s in cover.meta["cover"]["source"])

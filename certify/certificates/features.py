@@ -10,6 +10,15 @@ tell the tasks apart to decrease across task boundaries), the ``structured`` one
 does not when relative coordinates exist (its levels x_i carry the task). The
 features are z-scored with a mean and a scale fitted on the training states.
 
+``inputs``: the coordinates (after the map) the certificate reads, by default the
+family's ``progress_coordinates``, those a time-to-go depends on under the env's
+dynamics model. Fetch's state carries the gripper's last displacement as its
+velocity; the model's successor position does not depend on it, and a certificate
+that reads it learns the oracle's velocity profile: an agent that accelerates
+otherwise is flagged where its position progresses (measured, ``docs/research.md``
+section 7). Which coordinates a certificate reads has no bearing on soundness: the
+theorems of ``certify.conditions`` hold for any function of the state.
+
 ``goal_centred`` (the ``togo`` parameterization's inputs): the state minus the
 centre of task i's goal region (angular coordinates wrapped), unscaled. A
 time-to-go is a function of these physical coordinates for every task, seen or
@@ -49,9 +58,10 @@ def goal_centred(states: np.ndarray, goal) -> np.ndarray:
 
 
 def raw_features(states: np.ndarray, task_of_state: np.ndarray, family: TaskFamily,
-                 use_relative: bool, use_index: bool, centred: bool = False) -> np.ndarray:
-    """Unnormalized inputs (n, d [+1]) for states of the given tasks (float64); ``centred``: goal-centred
-    coordinates (``goal_centred``) instead of the relative ones."""
+                 use_relative: bool, use_index: bool, centred: bool = False,
+                 inputs: tuple[int, ...] | None = None) -> np.ndarray:
+    """Unnormalized inputs (n, k [+1]) for states of the given tasks (float64); ``centred``: goal-centred
+    coordinates (``goal_centred``) instead of the relative ones; ``inputs``: the coordinates kept (None: all)."""
     states = np.asarray(states, dtype=np.float64)
     task_of_state = np.asarray(task_of_state, dtype=np.int64).reshape(-1)
     if centred:
@@ -64,8 +74,21 @@ def raw_features(states: np.ndarray, task_of_state: np.ndarray, family: TaskFami
             out[a:b] = family.to_relative(states[a:b], i)
     else:
         out = states
+    if inputs is not None:
+        out = out[:, list(inputs)]
     if use_index:
         out = np.concatenate([out, task_of_state[:, None].astype(np.float64)], axis=1)
+    return out
+
+
+def check_inputs(inputs, state_dim: int) -> tuple[int, ...] | None:
+    """``inputs`` as a sorted tuple of distinct coordinates of a ``state_dim``-dimensional state (None: all)."""
+    if inputs is None:
+        return None
+    out = tuple(sorted({int(k) for k in inputs}))
+    if not out or out[0] < 0 or out[-1] >= state_dim:
+        raise InvalidValueError(f"certificate inputs {list(inputs)} must be coordinates 0..{state_dim - 1} "
+                                "of the state, at least one")
     return out
 
 
@@ -79,22 +102,30 @@ class FeatureMap:
     mean: tuple[float, ...]
     scale: tuple[float, ...]
     goal_centred: bool = False
+    inputs: tuple[int, ...] | None = None
 
     @property
     def input_dim(self) -> int:
-        return self.state_dim + int(self.use_index)
+        return (self.state_dim if self.inputs is None else len(self.inputs)) + int(self.use_index)
 
     @classmethod
     def fit(cls, states: np.ndarray, task_of_state: np.ndarray, family: TaskFamily,
-            use_relative: bool = True, use_index: bool = False, goal_centred: bool = False) -> FeatureMap:
-        """Fit the z-score on the given (training) states; constant features keep scale 1."""
-        raw = raw_features(states, task_of_state, family, use_relative, use_index, goal_centred)
+            use_relative: bool = True, use_index: bool = False, goal_centred: bool = False,
+            inputs: tuple[int, ...] | None | str = "family") -> FeatureMap:
+        """Fit the z-score on the given (training) states; constant features keep scale 1.
+
+        ``inputs``: the state coordinates read; "family" (default) the family's ``progress_coordinates``,
+        None all of them.
+        """
+        d = int(np.asarray(states).shape[1])
+        inputs = family.progress_coordinates if isinstance(inputs, str) and inputs == "family" else inputs
+        inputs = check_inputs(inputs, d)
+        raw = raw_features(states, task_of_state, family, use_relative, use_index, goal_centred, inputs)
         mean = raw.mean(axis=0)
         scale = raw.std(axis=0)
         scale = np.where(scale > 1e-8, scale, 1.0)
-        return cls(int(np.asarray(states).shape[1]),
-                   bool(use_relative and family.relative is not None and not goal_centred),
-                   bool(use_index), tuple(mean.tolist()), tuple(scale.tolist()), bool(goal_centred))
+        return cls(d, bool(use_relative and family.relative is not None and not goal_centred),
+                   bool(use_index), tuple(mean.tolist()), tuple(scale.tolist()), bool(goal_centred), inputs)
 
     def __call__(self, states: np.ndarray, task_of_state: np.ndarray, family: TaskFamily) -> np.ndarray:
         """Normalized inputs, float32 (n, input_dim)."""
@@ -102,7 +133,8 @@ class FeatureMap:
         if states.ndim != 2 or states.shape[1] != self.state_dim:
             raise InvalidValueError(f"the certificate expects states of dimension {self.state_dim}, "
                                     f"got an array of shape {states.shape}")
-        raw = raw_features(states, task_of_state, family, self.use_relative, self.use_index, self.goal_centred)
+        raw = raw_features(states, task_of_state, family, self.use_relative, self.use_index, self.goal_centred,
+                           self.inputs)
         if np.may_share_memory(raw, states):
             raw = raw - np.asarray(self.mean)  # never modify the caller's states
         else:
@@ -112,10 +144,12 @@ class FeatureMap:
 
     def to_dict(self) -> dict:
         return {"state_dim": self.state_dim, "use_relative": self.use_relative, "use_index": self.use_index,
-                "mean": list(self.mean), "scale": list(self.scale), "goal_centred": self.goal_centred}
+                "mean": list(self.mean), "scale": list(self.scale), "goal_centred": self.goal_centred,
+                "inputs": None if self.inputs is None else list(self.inputs)}
 
     @classmethod
     def from_dict(cls, d: dict) -> FeatureMap:
         return cls(int(d["state_dim"]), bool(d["use_relative"]), bool(d["use_index"]),
                    tuple(float(x) for x in d["mean"]), tuple(float(x) for x in d["scale"]),
-                   bool(d.get("goal_centred", False)))
+                   bool(d.get("goal_centred", False)),
+                   None if d.get("inputs") is None else tuple(int(k) for k in d["inputs"]))  # older files: all

@@ -393,7 +393,8 @@ class Certificate:
 
         def fn(states: np.ndarray) -> np.ndarray:
             raw = raw_features(states, np.full(len(states), i, dtype=np.int64), family,
-                               features.use_relative, features.use_index, features.goal_centred)
+                               features.use_relative, features.use_index, features.goal_centred,
+                               features.inputs)
             return (raw - mean) / scale
         return fn
 

@@ -89,6 +89,8 @@ class TrainingConfig:
         feed: LSTM feeding, "single" (each trajectory alone, default) or "concatenated" (the paper's).
         readout: LSTM read-out, "context" (C a function of the state given the start and the task: stall-proof)
             or "recurrent" (the paper's); default (None): "recurrent" with the concatenated feed, else "context".
+        inputs: the state coordinates the certificate reads (after the relative map): "family" (default) the
+            family's ``progress_coordinates`` (Fetch: the gripper position), "all", or a list of indices.
         threads: torch intra-op threads while training (restored afterwards); the default 1 is both
             deterministic across machines and fastest for these small full batches (on a shared
             2-core machine two threads made a 1500 x 64 linear layer 10x slower).
@@ -107,6 +109,7 @@ class TrainingConfig:
     activation: str | None = None
     feed: str = "single"
     readout: str | None = None
+    inputs: str | tuple[int, ...] = "family"
     threads: int = 1
 
     @classmethod
@@ -120,6 +123,16 @@ class TrainingConfig:
             cfg = replace(cfg, slack=default_slack(cfg.fraction, cfg.deadline))
         if cfg.tight is not None and not (math.isfinite(cfg.tight) and cfg.tight >= 0):
             raise InvalidValueError(f"tight must be a non-negative number, got {cfg.tight}")
+        if isinstance(cfg.inputs, str):
+            if cfg.inputs not in ("family", "all"):
+                raise InvalidValueError(f"inputs must be 'family', 'all' or a list of state coordinates, got "
+                                        f"{cfg.inputs!r}")
+        else:
+            try:
+                cfg = replace(cfg, inputs=tuple(int(k) for k in cfg.inputs))
+            except (TypeError, ValueError):
+                raise InvalidValueError(f"inputs must be 'family', 'all' or a list of state coordinates, got "
+                                        f"{cfg.inputs!r}") from None
         if cfg.readout is None:
             cfg = replace(cfg, readout="recurrent" if cfg.feed == "concatenated" else "context")
         if cfg.slack < 0 or cfg.stop_margin < 0:
@@ -243,7 +256,7 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
     rule = MarginRule(cfg.fraction, cfg.deadline)
     task_of_state = np.repeat(ts.task_index, ts.lengths)
     fmap = FeatureMap.fit(ts.states, task_of_state, family, use_relative=True, use_index=par.uses_index(family),
-                          goal_centred=par.goal_centred)
+                          goal_centred=par.goal_centred, inputs=None if cfg.inputs == "all" else cfg.inputs)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         net = build_network(model, fmap.input_dim, cfg.hidden, cfg.layers, cfg.readout,

@@ -93,6 +93,9 @@ def train_command(
                                "no deadline: not sound)"),
     fraction: float | None = typer.Option(None, "--fraction", help="the margin fraction f itself (overrides "
                                           "--margin's f, keeps its deadline; f >= 1 is sound)"),
+    inputs: str = typer.Option("family", "--inputs", help="state coordinates the certificate reads: family "
+                               "(default: the env's progress coordinates; Fetch: the gripper position), all, or "
+                               "indices such as 0,1,2"),
 ) -> None:
     """Train a certificate (Definition 3.2) and print epochs, final loss, training violations and time."""
     import numpy as np
@@ -117,6 +120,7 @@ def train_command(
     if fraction is not None and not (math.isfinite(fraction) and 0 < fraction <= 4):
         fail(f"--fraction: expected a margin fraction in (0, 4], got {fraction}")
     f = MARGIN_PRESETS[margin] if fraction is None else fraction
+    read = _inputs(inputs)
     output_file(output)
     train, family = _training_set(trajectories, env, tasks)
     if param is None:
@@ -127,7 +131,7 @@ def train_command(
     t0 = time.perf_counter()
     cert, log = train_certificate(train, family, model=model, param=param, seed=seed, max_steps=max_steps,
                                   min_steps=min_steps, feed=feed or "single", fraction=f,
-                                  deadline=margin in DEADLINE_PRESETS)
+                                  deadline=margin in DEADLINE_PRESETS, inputs=read)
     elapsed = time.perf_counter() - t0
     cert.save(output)
     rule = f"{cert.margins.name}, f = {f:g}" if cert.margins.name != f"f = {f:g}" else cert.margins.name
@@ -141,6 +145,19 @@ def train_command(
     if not log.converged:
         console.print(f"[yellow]stopped at the cap of {max_steps} epochs before reaching zero training violations[/]")
     console.print(f"wrote {output} (sha256 {certificate_sha256(output)[:16]})")
+
+
+def _inputs(text: str) -> str | tuple[int, ...]:
+    """--inputs: "family", "all" or comma-separated state coordinates (checked against the state when training)."""
+    if text in ("family", "all"):
+        return text
+    try:
+        out = tuple(int(k) for k in text.split(","))
+    except ValueError:
+        fail(f"--inputs: expected family, all or comma-separated state coordinates such as 0,1,2; got {text!r}")
+    if not out or min(out) < 0:
+        fail(f"--inputs: state coordinates are non-negative integers, got {text!r}")
+    return out
 
 
 def register(app: typer.Typer) -> None:

@@ -192,6 +192,8 @@ class FetchModel(EnvModel):
             n_tasks=p.n_tasks,
             relative=self.relative,
             params=asdict(p),
+            # the model's p' = p + 0.05 clip(a) does not read the velocity: a time-to-go is a function of p
+            progress_coordinates=(0, 1, 2),
         )
 
     def describe(self) -> dict:
