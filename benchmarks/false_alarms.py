@@ -1,19 +1,19 @@
-"""False alarms of the default certificate: before and after the scripted runs and the progress inputs (issue 11).
+"""False alarms of the default certificate: before and after the scripted runs, progress inputs, ensemble (issue 11).
 
 Per environment (``--env parking|reacher|fetch|all``), the same rollouts are checked
 against default-style certificates (``certify.evaluation.oracle_certificate``, the
 oracle cover), each trained with ``--seeds`` seeds:
 
-- sound rule: ``structured``, the sound rule f = 1 per step (slack 0.25), no deadline,
-  no scripted runs, every coordinate read (the second session's default);
 - before: the third session's default: the env's parameterization (``togo`` on
   Car-Parking, ``structured`` elsewhere) with the deadline rule (f = 0.05 per step and
   V(s_t) < 1 - t / N_i; ``certify.conditions``), the cover without the scripted
-  baselines' own runs, every state coordinate read;
-- after: the default, ``OracleCertificateConfig()``: as before, plus the scripted
-  baselines' solving runs of the training tasks in the cover (``CoverConfig.scripted_runs``)
-  and the family's progress coordinates as inputs (``TaskFamily.progress_coordinates``:
-  Fetch's gripper position, not its velocity).
+  baselines' own runs, every state coordinate read, one network;
+- one member: before, plus the scripted baselines' solving runs of the training tasks
+  in the cover (``CoverConfig.scripted_runs``) and the family's progress coordinates
+  as inputs (``TaskFamily.progress_coordinates``: Fetch's gripper position, not its
+  velocity);
+- after: the default, ``OracleCertificateConfig()``: one member, as the mean of 3
+  members trained with derived seeds on the same data (``OracleCertificateConfig.members``).
 
 (The first session's certificate, nominal oracle and lenient f = 0.25, and the cover
 alone were measured by this script's earlier version; their figures are in the README.)
@@ -58,8 +58,6 @@ from certify.trajectories import TrajectorySet
 from verifiers.empirical import check
 
 ENVS = ("parking", "reacher", "fetch")
-SOUND = {"fraction": 1.0, "deadline": False, "slack": 0.25}
-"""The margin rule of the default certificate before the deadline (f = 1 per step, hinge slack 0.25)."""
 
 
 @dataclass
@@ -112,11 +110,10 @@ def configs(seed: int, cover: dict | None = None) -> dict[str, OracleCertificate
     after = OracleCertificateConfig(seed=seed)
     if cover:
         after = dataclasses.replace(after, cover=dataclasses.replace(after.cover, **cover))
-    before = dataclasses.replace(after, cover=dataclasses.replace(after.cover, scripted_runs=False),
+    one = dataclasses.replace(after, members=1)
+    before = dataclasses.replace(one, cover=dataclasses.replace(after.cover, scripted_runs=False),
                                  training={**after.training, "inputs": "all"})
-    return {"sound rule": dataclasses.replace(before, param="structured", training={**SOUND, "inputs": "all"}),
-            "before": before,
-            "after": after}
+    return {"before": before, "one member": one, "after": after}
 
 
 def rollouts(model, episodes: int, notify=print) -> list[Rollouts]:
@@ -198,17 +195,17 @@ def _ratio(after: list[float], before: list[float]) -> str:
 
 def print_env(env: str, sets: list[Rollouts], runs: dict) -> None:
     after = runs["after"]
-    print(f"\n## {env}: false alarms (solved trajectories not certified): sound rule -> before -> after")
-    print("sound rule: the second session's default; before: the third session's (deadline rule, no scripted "
-          "runs, every coordinate read); after: the default (module docstring)")
-    print(f"{'agent':<28} {'solved':>9} | false alarms %: {'sound rule':>16} {'before':>16} {'after':>16} "
+    print(f"\n## {env}: false alarms (solved trajectories not certified): before -> one member -> after")
+    print("before: the third session's default (no scripted runs, every coordinate read, one network); one "
+          "member: with the scripted runs and the progress coordinates; after: the default, a mean of 3 members")
+    print(f"{'agent':<28} {'solved':>9} | false alarms %: {'before':>16} {'one member':>16} {'after':>16} "
           f"{'ratio':>6} | viol. %: {'before':>14} {'after':>14} | failed w/o viol. %: {'before':>6} {'after':>6}")
     for s in sets:
         m = {name: [r.measures[s.label] for r in rs] for name, rs in runs.items()}
         fa = {name: [x.false_alarm_pct for x in ms] for name, ms in m.items()}
         mb, ma = m["before"], m["after"]
         print(f"{s.label:<28} {f'{mb[0].solved}/{mb[0].solved + mb[0].failed}':>9} | {'':>15} "
-              f"{_stat(fa['sound rule']):>16} {_stat(fa['before']):>16} "
+              f"{_stat(fa['before']):>16} {_stat(fa['one member']):>16} "
               f"{_stat(fa['after']):>16} {_ratio(fa['after'], fa['before']):>6} | {'':>8} "
               f"{_stat([x.violation_pct for x in mb]):>14} {_stat([x.violation_pct for x in ma]):>14} | {'':>18} "
               f"{_stat([x.failed_silent_pct for x in mb]):>6} {_stat([x.failed_silent_pct for x in ma]):>6}")

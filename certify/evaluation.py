@@ -208,6 +208,9 @@ class OracleCertificateConfig:
             "togo" on Car-Parking, "structured" elsewhere).
         training: ``TrainingConfig`` fields; default the deadline margin rule (``certify.cover.sound_training``:
             f = 0.05 per step with the deadline, trained at the sound rule's pace, 1.25 / N_i per step).
+        members: an MLP certificate is the mean of this many members trained on the same data with seeds
+            derived from ``seed`` (``certify.certificates.training.ensemble``: the conditions are linear in V,
+            so the mean keeps them; it averages the seed-dependent bumps off the data down). An LSTM has one.
         cover: the oracle cover to train on (``certify.cover``: plans from the task starts and from states
             off the nominal paths, plans infeasible for the margin rule dropped); None trains on
             ``plan_oracle``'s nominal trajectories alone (the certificate before the cover).
@@ -217,6 +220,7 @@ class OracleCertificateConfig:
     episodes: int = 4
     seed: int = 0
     network: str = "mlp"
+    members: int = 3
     param: str | None = None
     training: dict = field(default_factory=_default_training)
 
@@ -326,6 +330,11 @@ def oracle_certificate(model: EnvModel, config: OracleCertificateConfig | None =
         fit = train_on_cover(cover, family, config.network, config.param, config.seed, config.cover.refit,
                              **config.training)
         cert, oracle = fit.certificate, fit.trajectories
+    if config.network == "mlp" and config.members > 1:
+        from certify.certificates.training import ensemble
+
+        _say(notify, f"training {config.members - 1} more members of the default certificate on the same data")
+        cert, _ = ensemble(cert, oracle, family, config.members, config.seed, **config.training)
     folder.mkdir(parents=True, exist_ok=True)
     oracle.save(oracle_path)
     cert.save(cert_path)

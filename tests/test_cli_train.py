@@ -52,8 +52,8 @@ def test_seed_must_be_non_negative(sets, tmp_path, capsys):
                                               ("0,-1", "--inputs: state coordinates are non-negative"),
                                               ("0,9", "certificate inputs [0, 9] must be coordinates 0..3")])
 def test_bad_inputs_are_one_line_and_exit_2(sets, tmp_path, capsys, inputs, says):
-    assert main(["train", "--trajectories", str(sets / "follower.npz"), "--inputs", inputs, "--max-steps", "5", "--min-steps", "0",
-                 "-o", str(tmp_path / "c.pt")]) == 2
+    assert main(["train", "--trajectories", str(sets / "follower.npz"), "--inputs", inputs, "--max-steps", "5",
+                 "--min-steps", "0", "-o", str(tmp_path / "c.pt")]) == 2
     err = capsys.readouterr().err.strip()
     assert says in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "c.pt").exists()

@@ -42,6 +42,8 @@ def header_of(cert: Any) -> dict:
         sizes["readout"] = net.readout
     if getattr(net, "activation", "tanh") != "tanh":  # files of tanh MLPs stay as they were
         sizes["activation"] = net.activation
+    if getattr(net, "outputs", 1) != 1:  # an ensemble's members (one-member files stay as they were)
+        sizes["members"] = net.outputs
     return {
         "format": FORMAT,
         "version": VERSION,

@@ -42,7 +42,7 @@ def load_neural_certificate(path: str | os.PathLike, family: TaskFamily | None =
         # LSTM files written before the context read-out have the paper's recurrent one
         readout = sizes.get("readout", "recurrent") if header["model"] == "lstm" else None
         net = build_network(header["model"], int(sizes["input_dim"]), int(sizes["hidden"]), int(sizes["layers"]),
-                            readout, sizes.get("activation"))
+                            readout, sizes.get("activation"), int(sizes.get("members", 1)))
         net.load_state_dict(state, strict=True)
         return Certificate(net, header["model"], header["param"], FeatureMap.from_dict(header["features"]),
                            MarginRule.from_dict(header["margins"]), family, feed=header.get("feed", "single"),

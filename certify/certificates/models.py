@@ -109,14 +109,38 @@ class Parameterization(Protocol):
     def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
         """Per-task divisor of the hinge terms (so tasks weigh alike in the loss)."""
 
-    def head(self, i: int) -> list[nn.Module]:
-        """``transform`` for task i as layers ``verifiers.bounds`` can bound (float64): network output -> C."""
+    def head(self, i: int, horizon: int | None = None, members: int = 1) -> list[nn.Module]:
+        """``transform`` for task i as layers ``verifiers.bounds`` can bound (float64): network output -> C
+        (``members``: an ensemble's outputs, averaged as ``members_mean`` averages them)."""
 
     def value_range(self, task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """Exclusive (lower, upper) bounds of C on safe states per task index that hold by construction, or None."""
 
     def top(self, task_index: np.ndarray) -> np.ndarray | None:
         """C on unsafe states (the reach-avoid lift), per task index, or None (no top level)."""
+
+
+def members_mean(v: torch.Tensor) -> torch.Tensor:
+    """The mean over an ensemble's members (the last axis of (n, K) values); (n,) values as they are.
+
+    Why an ensemble is a certificate of the same data: conditions 2 and 3 and the deadline are, per
+    transition, linear inequalities in V (V(s') <= V(s) - m, V(s_t) <= 1 - t / N_i, and C is affine in V
+    between the levels), with the same constants for every member; a mean of members that each satisfy
+    them on a transition satisfies them there with the same margin. The levels, the bounds (delta, 1 -
+    delta) and the reach-avoid lift hold for the mean as for each member. Off the data each member's
+    bumps lie elsewhere (they vary with the training seed), and the mean averages them down.
+    """
+    return v.mean(dim=-1) if v.ndim == 2 else v
+
+
+def mean_layer(members: int) -> list[nn.Module]:
+    """The members' mean as a boundable layer (none for one member)."""
+    if members == 1:
+        return []
+    layer = nn.Linear(members, 1, bias=False).to(torch.float64)
+    with torch.no_grad():
+        layer.weight.fill_(1.0 / members)
+    return [layer]
 
 
 @dataclass(frozen=True)
@@ -132,7 +156,8 @@ class Structured:
         return family.relative is None
 
     def progress(self, out: torch.Tensor) -> torch.Tensor:
-        return DELTA + (1.0 - 2.0 * DELTA) * torch.sigmoid(out)
+        """V from the network output; an ensemble's (n, K) outputs give the mean of the members' V."""
+        return members_mean(DELTA + (1.0 - 2.0 * DELTA) * torch.sigmoid(out))
 
     def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule,
                   unsafe: torch.Tensor | None = None, horizon: torch.Tensor | None = None) -> torch.Tensor:
@@ -143,11 +168,12 @@ class Structured:
     def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
         return np.asarray(rule.level_gap(task), dtype=np.float64)
 
-    def head(self, i: int, horizon: int | None = None) -> list[nn.Module]:
-        # sigmoid, then V's squeeze and the levels folded into one affine map
+    def head(self, i: int, horizon: int | None = None, members: int = 1) -> list[nn.Module]:
+        # sigmoid, (the members' mean,) then V's squeeze and the levels folded into one affine map
         gap = level_gap(float(i))
         low = structured_value(0.0, float(i))
-        return [nn.Sigmoid(), ElementwiseAffine([gap * (1.0 - 2.0 * DELTA)], [low + gap * DELTA])]
+        return [nn.Sigmoid(), *mean_layer(members),
+                ElementwiseAffine([gap * (1.0 - 2.0 * DELTA)], [low + gap * DELTA])]
 
     def value_range(self, task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         return structured_range(task_index)
@@ -180,17 +206,20 @@ class TimeToGo(Structured):
                   unsafe: torch.Tensor | None = None, horizon: torch.Tensor | None = None) -> torch.Tensor:
         if horizon is None:
             raise CertificateError("a togo certificate needs the task horizons N_i to evaluate")
-        share = torch.clamp(self.time_to_go(out) / horizon.to(out.dtype), max=1.0)
+        n_i = horizon.to(out.dtype)
+        share = members_mean(torch.clamp(self.time_to_go(out) / (n_i[:, None] if out.ndim == 2 else n_i), max=1.0))
         return structured_value(DELTA + (1.0 - 2.0 * DELTA) * share, task.to(out.dtype),
                                 None if unsafe is None else unsafe.to(out.dtype))
 
-    def head(self, i: int, horizon: int | None = None) -> list[nn.Module]:
+    def head(self, i: int, horizon: int | None = None, members: int = 1) -> list[nn.Module]:
         if horizon is None:
             raise CertificateError("a togo certificate's head needs the task horizon N_i")
         gap = level_gap(float(i))
         low = structured_value(0.0, float(i))
-        # g / N_i, then min(1, y) = 1 - relu(1 - y), then V's squeeze and the levels in one affine map
-        return [nn.Softplus(), ElementwiseAffine([-TOGO_UNIT / float(horizon)], [1.0]), nn.ReLU(),
+        # g / N_i, then min(1, y) = 1 - relu(1 - y), (the members' mean,) then V's squeeze and the levels in one
+        # affine map
+        return [nn.Softplus(), ElementwiseAffine([-TOGO_UNIT / float(horizon)] * members, [1.0] * members), nn.ReLU(),
+                *mean_layer(members),
                 ElementwiseAffine([-gap * (1.0 - 2.0 * DELTA)], [low + gap * DELTA + gap * (1.0 - 2.0 * DELTA)])]
 
 
@@ -207,13 +236,13 @@ class Paper:
 
     def transform(self, out: torch.Tensor, task: torch.Tensor, rule: MarginRule,
                   unsafe: torch.Tensor | None = None, horizon: torch.Tensor | None = None) -> torch.Tensor:
-        return nn.functional.softplus(out)  # no top level: the lift does not apply
+        return members_mean(nn.functional.softplus(out))  # no top level: the lift does not apply
 
     def loss_scale(self, task: np.ndarray, rule: MarginRule) -> np.ndarray:
         return np.ones(np.shape(task), dtype=np.float64)
 
-    def head(self, i: int, horizon: int | None = None) -> list[nn.Module]:
-        return [nn.Softplus()]
+    def head(self, i: int, horizon: int | None = None, members: int = 1) -> list[nn.Module]:
+        return [nn.Softplus(), *mean_layer(members)]
 
     def value_range(self, task_index: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         return None
@@ -326,7 +355,8 @@ class Certificate:
         task_of_state = np.repeat(ts.task_index, ts.lengths)
         x = torch.from_numpy(self.features(ts.states, task_of_state, self.family))
         with torch.inference_mode():
-            out = torch.empty(x.shape[0])
+            members = getattr(self.network, "outputs", 1)
+            out = torch.empty(x.shape[0]) if members == 1 else torch.empty(x.shape[0], members)
             if not getattr(self.network, "sequential", False):
                 for a in range(0, x.shape[0], CHUNK):
                     out[a:a + CHUNK] = self.network(x[a:a + CHUNK])
@@ -404,7 +434,8 @@ class Certificate:
         if getattr(self.network, "sequential", False) or not hasattr(self.network, "body"):
             raise InvalidValueError(f"region verification covers MLP certificates only (a {self.kind} certificate's "
                                     "value depends on the states before it in its sequence)")
-        return [*self.network.body, *self.parameterization.head(int(i), int(self.family.horizon(int(i))))]
+        return [*self.network.body, *self.parameterization.head(int(i), int(self.family.horizon(int(i))),
+                                                                 getattr(self.network, "outputs", 1))]
 
     # --- files ------------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:

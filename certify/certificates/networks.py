@@ -72,25 +72,56 @@ piecewise linear and extrapolates linearly, as a time-to-go does along a longer 
 
 
 class MLPNet(nn.Module):
-    """MLP: input_dim -> hidden x layers -> 1, tanh or ReLU (``ACTIVATIONS``)."""
+    """MLP: input_dim -> hidden x layers -> outputs (1, or one per ensemble member), tanh or ReLU
+    (``ACTIVATIONS``). ``forward`` returns (...,) for one output and (..., outputs) for several."""
 
     sequential = False
 
-    def __init__(self, input_dim: int, hidden: int = 64, layers: int = 2, activation: str = "tanh"):
+    def __init__(self, input_dim: int, hidden: int = 64, layers: int = 2, activation: str = "tanh",
+                 outputs: int = 1):
         super().__init__()
         if activation not in ACTIVATIONS:
             raise UnknownNameError(f"unknown MLP activation {activation!r}; choose one of: "
                                    f"{', '.join(sorted(ACTIVATIONS))}")
         self.activation = activation
+        self.outputs = int(outputs)
         dims = [input_dim] + [hidden] * layers
         mods: list[nn.Module] = []
         for a, b in zip(dims[:-1], dims[1:], strict=True):
             mods += [nn.Linear(a, b), ACTIVATIONS[activation]()]
-        mods.append(nn.Linear(dims[-1], 1))
+        mods.append(nn.Linear(dims[-1], self.outputs))
         self.body = nn.Sequential(*mods)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.body(x).squeeze(-1)
+        out = self.body(x)
+        return out.squeeze(-1) if self.outputs == 1 else out
+
+
+def merge_mlps(nets: Sequence[MLPNet]) -> MLPNet:
+    """K single-output MLPs of one shape as one MLP with K outputs: the first layer's weights stacked, the
+    later ones block-diagonal (zeros between members), so output k is member k's output exactly (up to the
+    float rounding of the added zeros, which is none: x + 0 = x). One network is what region verification
+    bounds and what a certificate file holds."""
+    if not nets or any(not isinstance(n, MLPNet) or n.outputs != 1 for n in nets):
+        raise ValueError("merge_mlps takes one or more single-output MLPs")
+    first = nets[0]
+    shapes = [[tuple(m.weight.shape) for m in n.body if isinstance(m, nn.Linear)] for n in nets]
+    if any(sh != shapes[0] for sh in shapes) or any(n.activation != first.activation for n in nets):
+        raise ValueError("merge_mlps takes MLPs of one shape and activation")
+    k = len(nets)
+    linears = [[m for m in n.body if isinstance(m, nn.Linear)] for n in nets]
+    hidden = linears[0][0].out_features
+    merged = MLPNet(linears[0][0].in_features, hidden * k, len(linears[0]) - 1, first.activation, outputs=k)
+    with torch.no_grad():
+        for j, layer in enumerate(m for m in merged.body if isinstance(m, nn.Linear)):
+            layer.weight.zero_()
+            for n, member in enumerate(linears):
+                w, b = member[j].weight, member[j].bias
+                rows = slice(n * w.shape[0], (n + 1) * w.shape[0])
+                cols = slice(None) if j == 0 else slice(n * w.shape[1], (n + 1) * w.shape[1])
+                layer.weight[rows, cols] = w
+                layer.bias[rows] = b
+    return merged
 
 
 READOUTS = ("context", "recurrent")
@@ -147,13 +178,17 @@ def network_spec(name: str) -> NetworkSpec:
 
 
 def build_network(name: str, input_dim: int, hidden: int | None = None, layers: int | None = None,
-                  readout: str | None = None, activation: str | None = None) -> nn.Module:
+                  readout: str | None = None, activation: str | None = None, outputs: int = 1) -> nn.Module:
     """A network of kind ``name``; ``readout`` (LSTM only, ``READOUTS``; default "context"), ``activation``
-    (MLP only, ``ACTIVATIONS``; default "tanh")."""
+    (MLP only, ``ACTIVATIONS``; default "tanh"), ``outputs`` (MLP only: ensemble members, ``merge_mlps``)."""
     spec = network_spec(name)
     extra = {} if readout is None or not spec.factory.sequential else {"readout": readout}
     if activation is not None and not spec.factory.sequential:
         extra["activation"] = activation
+    if outputs != 1:
+        if spec.factory.sequential:
+            raise UnknownNameError(f"a {name} certificate has one output; ensembles are of MLPs")
+        extra["outputs"] = int(outputs)
     return spec.factory(input_dim, hidden=hidden or spec.hidden, layers=layers or spec.layers, **extra)
 
 

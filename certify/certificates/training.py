@@ -36,7 +36,7 @@ import torch
 
 from certify.certificates.features import FeatureMap
 from certify.certificates.models import Certificate, CertificateError, parameterization
-from certify.certificates.networks import build_network, network_spec, sequence_layouts
+from certify.certificates.networks import build_network, merge_mlps, network_spec, sequence_layouts
 from certify.conditions import (
     DEADLINE_PRESETS,
     DEFAULT_MARGIN,
@@ -345,6 +345,47 @@ def _train(ts: TrajectorySet, family: TaskFamily, model: str, param: str, seed: 
     log.violations = count_training_violations(cert, ts)
     cert.training = {"config": asdict(cfg), "log": log.to_dict()}
     return cert, log
+
+
+def member_seed(seed: int, k: int) -> int:
+    """The training seed of ensemble member k (member 0: ``seed`` itself, so a one-member ensemble is the
+    certificate ``train_certificate`` gives)."""
+    return int(seed) if k == 0 else int(np.random.SeedSequence([int(seed), k]).generate_state(1)[0])
+
+
+def ensemble(first: Certificate, ts: TrajectorySet, family: TaskFamily, members: int, seed: int = 0,
+             **config) -> tuple[Certificate, list[TrainingLog]]:
+    """``first`` (a trained MLP certificate of ``ts``) and ``members - 1`` more trained on ``ts`` with the seeds
+    ``member_seed(seed, k)``, merged into one certificate whose V is the members' mean (``models.members_mean``:
+    the conditions are linear in V, so the mean keeps them where every member does). Returns the merged
+    certificate (its training violations counted afresh) and the members' logs after ``first``'s."""
+    if members < 1:
+        raise InvalidValueError(f"an ensemble needs at least one member, got {members}")
+    if first.model != "mlp":
+        raise InvalidValueError(f"ensembles are of MLP certificates, not {first.model}")
+    if members == 1:
+        return first, []
+    certs, logs = [first], []
+    for k in range(1, members):
+        cert, log = train_certificate(ts, family, model=first.model, param=first.param, seed=member_seed(seed, k),
+                                      **config)
+        if cert.features != first.features:
+            raise CertificateError("ensemble members were fitted with different input maps")
+        certs.append(cert)
+        logs.append(log)
+    merged = Certificate(merge_mlps([c.network for c in certs]), first.model, first.param, first.features,
+                         first.margins, family, feed=first.feed, env=first.env,
+                         family_params=dict(first.family_params))
+    merged.network.eval()
+    training = dict(first.training or {})
+    training["members"] = {"count": members, "seeds": [member_seed(seed, k) for k in range(members)],
+                           "violations": [int((c.training or {}).get("log", {}).get("violations", -1))
+                                          for c in certs]}
+    log = dict(training.get("log") or {})
+    log["violations"] = count_training_violations(merged, ts)
+    training["log"] = log
+    merged.training = training
+    return merged, logs
 
 
 def count_training_violations(cert: Certificate, ts: TrajectorySet) -> int:
