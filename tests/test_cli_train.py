@@ -65,3 +65,19 @@ def test_inputs_pick_the_coordinates_read(sets, tmp_path):
     assert main(["train", "--trajectories", str(sets / "follower.npz"), "--inputs", "0,1", "--max-steps", "5",
                  "--min-steps", "0", "-q", "-o", str(tmp_path / "c.pt")]) == 0
     assert load_certificate(tmp_path / "c.pt").features.inputs == (0, 1)
+
+
+def test_members_train_an_ensemble(sets, tmp_path, capsys):
+    from certify.certificates import load_certificate
+
+    assert main(["train", "--trajectories", str(sets / "follower.npz"), "--members", "2", "--max-steps", "3000",
+                 "--min-steps", "20", "-o", str(tmp_path / "e.pt")]) == 0
+    assert "x 2 members" in capsys.readouterr().out
+    cert = load_certificate(tmp_path / "e.pt")
+    assert cert.network.outputs == 2 and cert.training["members"]["count"] == 2
+
+
+def test_members_are_for_mlps_only(sets, tmp_path, capsys):
+    assert main(["train", "--trajectories", str(sets / "follower.npz"), "--model", "lstm", "--members", "2",
+                 "-o", str(tmp_path / "e.pt")]) == 2
+    assert "ensembles are of MLP certificates" in capsys.readouterr().err

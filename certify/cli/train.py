@@ -96,6 +96,8 @@ def train_command(
     inputs: str = typer.Option("family", "--inputs", help="state coordinates the certificate reads: family "
                                "(default: the env's progress coordinates; Fetch: the gripper position), all, or "
                                "indices such as 0,1,2"),
+    members: int = typer.Option(1, "--members", min=1, help="MLP ensemble: V is the mean of this many members "
+                                "trained with seeds derived from --seed (the default certificate has 3)"),
 ) -> None:
     """Train a certificate (Definition 3.2) and print epochs, final loss, training violations and time."""
     import numpy as np
@@ -113,6 +115,8 @@ def train_command(
         fail(f"--model: unknown model {model!r}; choose one of: {', '.join([*sorted(NETWORKS), 'convex'])}")
     if param is not None and param not in PARAMETERIZATIONS:
         fail(f"--param: unknown parameterization {param!r}; choose one of: {', '.join(sorted(PARAMETERIZATIONS))}")
+    if members > 1 and model != "mlp":
+        fail(f"--members {members}: ensembles are of MLP certificates (--model mlp), not --model {model}")
     if min_steps > max_steps:
         fail(f"--min-steps ({min_steps}) exceeds --max-steps ({max_steps})")
     if margin not in MARGIN_PRESETS:
@@ -132,10 +136,19 @@ def train_command(
     cert, log = train_certificate(train, family, model=model, param=param, seed=seed, max_steps=max_steps,
                                   min_steps=min_steps, feed=feed or "single", fraction=f,
                                   deadline=margin in DEADLINE_PRESETS, inputs=read)
+    if members > 1:
+        from certify.certificates.training import ensemble
+
+        cert, logs = ensemble(cert, train, family, members, seed, max_steps=max_steps, min_steps=min_steps,
+                              fraction=f, deadline=margin in DEADLINE_PRESETS, inputs=read)
+        log.epochs += sum(m.epochs for m in logs)
+        log.violations = int(cert.training["log"]["violations"])
+        log.converged = log.converged and all(m.converged for m in logs)
     elapsed = time.perf_counter() - t0
     cert.save(output)
     rule = f"{cert.margins.name}, f = {f:g}" if cert.margins.name != f"f = {f:g}" else cert.margins.name
-    table = Table(title=f"certificate {cert.kind}, seed {seed}, margin {rule} "
+    table = Table(title=f"certificate {cert.kind}{f' x {members} members' if members > 1 else ''}, seed {seed}, "
+                        f"margin {rule} "
                         f"({'sound' if cert.margins.sound else 'not sound'})")
     for col in ("traj.", "tasks", "transitions", "epochs", "final loss", "train viol.", "time s"):
         table.add_column(col, justify="right")
