@@ -337,8 +337,8 @@ class CertificateRun:
 
     Attributes:
         label: e.g. "mlp seed 0".
-        semantics: "after" (reach-avoid verdict, sound rule f = 1) or "before" (plain Definition 3.2, lenient
-            f = 0.25: main's old semantics).
+        semantics: "after" (reach-avoid verdict, the default rule: the deadline, f = 0.05) or "before" (plain
+            Definition 3.2, lenient f = 0.25: main's old semantics).
         network: "mlp" or "lstm".
         seed: the certificate's seed (``OracleCertificateConfig.seed``).
         fraction: the margin rule's f.
@@ -690,7 +690,7 @@ def run_env(env: str, args: argparse.Namespace) -> dict | None:
     ceiling = spearman_ceiling(np.array([r.success for r in checked["after"][0][0]]))
     print(f"\nagent Spearman's ceiling with these agents (a perfect ranking, success ties broken): {ceiling:.3f}")
     print("\nagents (success and counts from the test set; violation % the mean over certificate seeds; "
-          "'after' = reach-avoid, f = 1; 'before' = plain Definition 3.2, f = 0.25)")
+          "'after' = reach-avoid, the default rule (deadline, f = 0.05); 'before' = plain Definition 3.2, f = 0.25)")
     print_agents(sources, [c[0] for c in checked["after"]], [c[0] for c in checked["before"]])
     traj0 = checked["after"][0][1]
     by_source: dict[str, int] = {}
@@ -718,7 +718,8 @@ def run_env(env: str, args: argparse.Namespace) -> dict | None:
                   f"{sum(a.finds for a in lst if a.mode == m)}/{sum(a.tries for a in lst if a.mode == m)} "
                   f"({sum(a.survived for a in lst if a.mode == m)})" for m in ("slow", "paced")]
                for (c, sem), lst in by_cert.items()], left=2)
-    print(f"\ngoals ({spec.label}; after: reach-avoid verdict, sound rule f = 1; before: plain Definition 3.2, "
+    print(f"\ngoals ({spec.label}; after: reach-avoid verdict, the default rule (deadline, f = 0.05); "
+          "before: plain Definition 3.2, "
           f"lenient f = 0.25, the adversary against the lenient seed-0 certificate; {traj0.solved.size} "
           f"trajectories, {int((~traj0.solved).sum())} failed, {int(traj0.near_miss.sum())} near misses, "
           f"{len(sources)} agents)")
