@@ -104,14 +104,18 @@ class PolicyAgent(Agent):
         Models whose ``needs_simulator`` is true (Fetch) are rolled out through their
         simulator (``certify.simulator_rollout.rollout_any``), the others over ``model.step``.
         """
+        from certify.rollout import PolicyOutputError
         from certify.simulator_rollout import rollout_any as rollout
 
         task_indices = [int(i) for i in task_indices]
         meta = {"agent": self.describe()}
         context = self.rng_context(seed) if self.rng_context is not None else contextlib.nullcontext()
-        with context:
-            return rollout(model, self.policy, task_indices, episodes=episodes, seed=seed, starts=starts,
-                           meta=meta, progress=progress)
+        try:
+            with context:
+                return rollout(model, self.policy, task_indices, episodes=episodes, seed=seed, starts=starts,
+                               meta=meta, progress=progress)
+        except PolicyOutputError as e:  # name the agent: compare rolls out several
+            raise PolicyOutputError(f"agent {self.spec}: {e}") from None
 
 
 def env_action_space(model: EnvModel) -> spaces.Box:

@@ -16,6 +16,10 @@ here never decodes them. It rebuilds the policy from:
   optimizer settings are dropped (they do not affect predictions);
 - ``policy.pth`` through ``torch.load(..., weights_only=True)``, loaded strictly.
 
+Sizes are checked before anything is read or built: a member declaring more bytes than
+``MEMBER_LIMITS``, a space of more than ``MAX_SPACE_ENTRIES`` entries, and layer widths or
+space sizes larger than any dimension of the tensors in ``policy.pth`` are refused.
+
 Anything else (a custom policy class or features extractor, a value that is only
 a pickle) is refused with a message naming ``--trust-agent``, which loads with
 plain ``ALGO.load``. Predictions go through the policy's own ``predict`` (what
@@ -37,12 +41,15 @@ may carry the observation transform the agent was trained with; a
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import inspect
 import io
 import json
 import re
+import warnings
 import zipfile
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -128,6 +135,16 @@ class SB3Zip:
     members: list[str] = field(default_factory=list)
 
 
+MEMBER_LIMITS = {"data": 64 * 2**20, CERTIFY_MEMBER: 16 * 2**20, "policy.pth": 2 * 2**30,
+                 "_stable_baselines3_version": 2**10}
+"""The largest uncompressed size (bytes) a zip may declare for each member safe loading reads.
+
+SB3 writes ``data`` of kilobytes and MLP weights of megabytes; a member declaring more is
+refused before it is read (a small zip can declare gigabytes of zeros). ``zipfile`` never
+returns more than the declared size, so the declaration bounds what is read.
+"""
+
+
 def read_zip(path: str | Path, weights: bool = True) -> SB3Zip:
     """Read ``data`` (JSON), ``policy.pth`` (weights only), the SB3 version and ``certify.json``.
 
@@ -137,40 +154,59 @@ def read_zip(path: str | Path, weights: bool = True) -> SB3Zip:
     import torch
 
     path = Path(path)
+    if path.is_dir():
+        raise AgentLoadError(f"{path}: a folder, not an agent zip")
     if not path.is_file():
         raise AgentLoadError(f"{path}: no such agent file")
+    wanted = ["data", "_stable_baselines3_version", CERTIFY_MEMBER] + (["policy.pth"] if weights else [])
     try:
         with zipfile.ZipFile(path) as z:
             members = z.namelist()
             for need in ("data", "policy.pth"):
                 if need not in members:
-                    raise AgentLoadError(f"{path}: not an SB3 agent zip (no member {need!r})")
-            raw_data = z.read("data")
-            raw_policy = z.read("policy.pth")
-            version = z.read("_stable_baselines3_version").decode(errors="replace").strip() \
-                if "_stable_baselines3_version" in members else None
-            raw_certify = z.read(CERTIFY_MEMBER) if CERTIFY_MEMBER in members else None
+                    start = min((i.header_offset for i in z.infolist()), default=0)
+                    hint = f"; the only zip archive found in it starts at byte {start}: the file looks truncated " \
+                           f"or damaged" if start > 0 else ""
+                    raise AgentLoadError(f"{path}: not an SB3 agent zip (no member {need!r}{hint})")
+            raw: dict[str, bytes] = {}
+            for name in wanted:
+                if name not in members:
+                    continue
+                size = z.getinfo(name).file_size
+                if size > MEMBER_LIMITS[name]:
+                    raise AgentLoadError(f"{path}: member {name!r} declares {size} bytes, more than the "
+                                         f"{MEMBER_LIMITS[name]} an SB3 agent zip holds; not read")
+                raw[name] = z.read(name)
     except AgentLoadError:
         raise
     except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, ValueError) as e:
         raise AgentLoadError(f"{path}: not a readable SB3 agent zip ({type(e).__name__}: {e})") from None
+    version = raw["_stable_baselines3_version"].decode(errors="replace").strip() \
+        if "_stable_baselines3_version" in raw else None
     try:
-        data = json.loads(raw_data)
+        data = json.loads(raw["data"])
     except (ValueError, UnicodeDecodeError) as e:
         raise AgentLoadError(f"{path}: member 'data' is not JSON ({e})") from None
     if not isinstance(data, dict):
         raise AgentLoadError(f"{path}: member 'data' is not a JSON object")
     try:
-        state = torch.load(io.BytesIO(raw_policy), map_location="cpu", weights_only=True) if weights else {}
+        with warnings.catch_warnings():  # torch warns about pickle protocols on stderr; the refusal says it all
+            warnings.simplefilter("ignore")
+            state = torch.load(io.BytesIO(raw["policy.pth"]), map_location="cpu", weights_only=True) \
+                if weights else {}
     except Exception as e:  # weights-only unpickler refusals, truncated files
         raise AgentLoadError(f"{path}: policy.pth is not a plain state dict ({_weights_refusal(e)}); "
                              f"{TRUST_HINT}") from None
     if not isinstance(state, dict):
         raise AgentLoadError(f"{path}: policy.pth does not hold a state dict")
+    odd = [k for k, v in state.items() if not isinstance(k, str) or not isinstance(v, torch.Tensor)]
+    if odd:
+        raise AgentLoadError(f"{path}: policy.pth is not a state dict of named tensors (entry {odd[0]!r} holds "
+                             f"{type(state[odd[0]]).__name__})")
     certify_doc = None
-    if raw_certify is not None:
+    if CERTIFY_MEMBER in raw:
         try:
-            certify_doc = json.loads(raw_certify)
+            certify_doc = json.loads(raw[CERTIFY_MEMBER])
         except (ValueError, UnicodeDecodeError) as e:
             raise AgentLoadError(f"{path}: member {CERTIFY_MEMBER!r} is not JSON ({e})") from None
     return SB3Zip(path=path, data=data, policy_state=state, sb3_version=version, certify=certify_doc,
@@ -271,6 +307,22 @@ def _parse_array(text: Any, shape: tuple[int, ...], dtype: np.dtype) -> np.ndarr
     return values.reshape(shape).astype(dtype)
 
 
+MAX_SPACE_ENTRIES = 2**20
+"""The most entries a space may declare (certify's families observe and act in vectors of tens of entries):
+a larger declaration is a damaged ``data``, refused before any array of that size is made."""
+
+
+def _checked_shape(shape: tuple[int, ...], name: str, path: Path) -> tuple[int, ...]:
+    """``shape``, after making sure it is one a space of certify's families could have (``MAX_SPACE_ENTRIES``)."""
+    if any(n < 0 for n in shape):
+        raise AgentLoadError(f"{path}: {name} declares the shape {shape}, with a negative size")
+    size = int(np.prod(shape, dtype=object))
+    if size > MAX_SPACE_ENTRIES:
+        raise AgentLoadError(f"{path}: {name} declares {size} entries (shape {shape}); certify's environments "
+                             f"have vector spaces of at most {MAX_SPACE_ENTRIES}: the data is damaged")
+    return shape
+
+
 def rebuild_space(entry: Any, name: str, path: Path) -> spaces.Space:
     """A Box or Discrete space from its JSON summary in ``data``."""
     if not isinstance(entry, dict):
@@ -279,16 +331,20 @@ def rebuild_space(entry: Any, name: str, path: Path) -> spaces.Space:
     kind = kind if isinstance(kind, str) else ""
     try:
         if kind.endswith("spaces.box.Box'>"):
-            shape = tuple(int(n) for n in entry["_shape"])
+            shape = _checked_shape(tuple(int(n) for n in entry["_shape"]), name, path)
             dtype = np.dtype(entry["dtype"])
             low, high = _parse_array(entry.get("low"), shape, dtype), _parse_array(entry.get("high"), shape, dtype)
             if low is None or high is None:
                 raise AgentLoadError(f"{path}: the bounds of {name} are not stored in readable form; {TRUST_HINT}")
             return spaces.Box(low=low, high=high, shape=shape, dtype=dtype)
         if kind.endswith("spaces.discrete.Discrete'>"):
-            return spaces.Discrete(int(entry["n"]), start=int(entry.get("start", 0)))
+            n = int(entry["n"])
+            _checked_shape((n,), name, path)
+            return spaces.Discrete(n, start=int(entry.get("start", 0)))
         if kind.endswith("spaces.dict.Dict'>"):
             return _rebuild_dict(entry.get("spaces"), name, path)
+    except AgentLoadError:  # already says what is wrong (it is a ValueError too)
+        raise
     except (KeyError, TypeError, ValueError) as e:
         raise AgentLoadError(f"{path}: cannot read {name} ({type(e).__name__}: {e})") from None
     raise AgentLoadError(f"{path}: {name} of type {kind or 'unknown'} is not supported (Box and Discrete are); "
@@ -321,7 +377,7 @@ def _rebuild_dict(summary: Any, name: str, path: Path) -> spaces.Dict:
             except ValueError:
                 return fill
 
-        shp = tuple(int(n) for n in shape.replace(" ", "").split(",") if n)
+        shp = _checked_shape(tuple(int(n) for n in shape.replace(" ", "").split(",") if n), f"{name}[{key!r}]", path)
         out[key] = spaces.Box(low=bound(low, -np.inf), high=bound(high, np.inf), shape=shp, dtype=dt)
     return spaces.Dict(out)
 
@@ -375,6 +431,33 @@ def rebuild_policy_kwargs(entry: Any, policy_class: type, path: Path) -> dict:
     return out
 
 
+def _check_sizes(z: SB3Zip, obs_space: spaces.Space, act_space: spaces.Space, net_arch: Any) -> None:
+    """Refuse sizes in ``data`` that the weights in ``policy.pth`` cannot have, before the policy is built.
+
+    Every layer width in ``net_arch``, the (flattened) observation size and the action size
+    is a dimension of one of the policy's tensors (a layer's output, the first layer's or the
+    action layer's input, the action layer's output), so none can exceed the largest
+    dimension of the tensors in ``policy.pth``: a larger one is a damaged ``data`` whose
+    policy would not load anyway, and building it could take all the memory there is.
+    """
+    def flat(v: Any) -> list:  # a list of widths, a dict of them (pi, vf, qf), or old SB3's mix of both
+        return [w for x in v for w in flat(x)] if isinstance(v, list) else \
+            [w for x in v.values() for w in flat(x)] if isinstance(v, dict) else [v]
+
+    widths = [] if net_arch is None else flat(net_arch)
+    if any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in widths):
+        raise AgentLoadError(f"{z.path}: policy_kwargs net_arch {net_arch!r}: layer widths must be positive "
+                             f"integers")
+    largest = max((max(t.shape, default=1) for t in z.policy_state.values()), default=0)
+    actions = int(act_space.n) if isinstance(act_space, spaces.Discrete) else spaces.flatdim(act_space)
+    declared = {"net_arch width": max(widths, default=0), "observation size": spaces.flatdim(obs_space),
+                "action size": actions}
+    for what, size in declared.items():
+        if size > largest:
+            raise AgentLoadError(f"{z.path}: data declares a {what} of {size}, but no tensor in policy.pth has a "
+                                 f"dimension above {largest}: data and weights do not belong together")
+
+
 def _constant_schedule(_: float) -> float:
     return 0.0
 
@@ -385,6 +468,7 @@ def rebuild_policy(z: SB3Zip) -> tuple[AlgorithmSpec, Any]:
     obs_space = rebuild_space(z.data.get("observation_space"), "observation_space", z.path)
     act_space = rebuild_space(z.data.get("action_space"), "action_space", z.path)
     kwargs = rebuild_policy_kwargs(z.data.get("policy_kwargs"), cls, z.path)
+    _check_sizes(z, obs_space, act_space, kwargs.get("net_arch"))
     try:
         if spec.construct == "on_policy":
             kwargs.setdefault("use_sde", bool(z.data.get("use_sde", False)))
@@ -451,8 +535,29 @@ class SB3Policy:
 
     def __call__(self, obs: np.ndarray, steps: np.ndarray | int | None = None,
                  tasks: np.ndarray | None = None) -> np.ndarray:
-        actions, _ = self.predict(self.agent_obs(obs, steps, tasks), deterministic=self.deterministic)
+        agent_obs = self.agent_obs(obs, steps, tasks)
+        with _no_distribution_checks():
+            actions, _ = self.predict(agent_obs, deterministic=self.deterministic)
         return np.asarray(actions)
+
+
+@contextlib.contextmanager
+def _no_distribution_checks() -> Iterator[None]:
+    """torch's distribution argument checks off, restored afterwards (the checks only raise, never change values).
+
+    A network with NaN weights gives NaN distribution parameters; with the checks on, torch
+    raises a ValueError inside SB3's predict, and certify would report an internal error. Off,
+    the NaN actions come out and the rollout refuses them, naming the agent
+    (``certify.rollout.PolicyOutputError``).
+    """
+    from torch.distributions import Distribution
+
+    saved = Distribution._validate_args
+    Distribution.set_default_validate_args(False)
+    try:
+        yield
+    finally:
+        Distribution.set_default_validate_args(saved)
 
 
 def load_safe(z: SB3Zip) -> tuple[AlgorithmSpec, SB3Policy]:
