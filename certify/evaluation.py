@@ -577,12 +577,16 @@ def evaluate_agents(agents: Sequence, model: EnvModel, certificates: Sequence[Ce
     """
     family = model.family()
     out_dir = ensure_writable(out_dir, "the output folder", folder=True)  # before any rollout
+    # every agent is rolled out before any file is written: an agent that fails its rollout (a refusal of
+    # the user's input, e.g. non-finite actions) leaves no half-written output folder behind
+    rolled = []
+    for agent in agents:
+        with _bar(progress, f"rollout {agent.name}", len(tasks) * episodes) as update:
+            rolled.append((agent, agent.rollout(model, tasks, episodes=episodes, seed=seed, progress=update)))
     taken: set[str] = set()
     runs = []
-    for agent in agents:
+    for agent, ts in rolled:
         name = safe_name(agent.name, taken)
-        with _bar(progress, f"rollout {agent.name}", len(tasks) * episodes) as update:
-            ts = agent.rollout(model, tasks, episodes=episodes, seed=seed, progress=update)
         run = AgentRun(name, agent.describe(), ts)
         trained_ok = solved_all_training(ts, family.n_train)
         base = out_dir if single else out_dir / "agents" / name
