@@ -3,10 +3,12 @@
 SB3 saves ``VecNormalize`` by pickling the whole wrapper; plain ``pickle.load`` of a
 stranger's file can run any code. ``read_vecnormalize`` unpickles it with a
 restricted unpickler that resolves only the globals such a file contains: the
-VecNormalize and RunningMeanStd classes and gymnasium's Box (replaced by inert
-records that only hold their attributes: no SB3 or gymnasium code runs), numpy's
-array/dtype/scalar reconstructors, and numpy's random generators and seed
-sequences (replaced by inert records: a space's random state is not needed). Any other global refuses the file.
+VecNormalize and RunningMeanStd classes and gymnasium's Box and Dict (replaced by
+inert records that only hold their attributes: no SB3 or gymnasium code runs),
+``collections.OrderedDict`` (a Dict space's entries), numpy's array/dtype/scalar
+reconstructors, and numpy's random generators and seed sequences (replaced by inert
+records: a space's random state is not needed). Any other global refuses the file.
+Statistics of Dict observations are read, then refused as unsupported.
 
 Evaluation mode, as ``VecNormalize`` with ``training = False`` and
 ``norm_reward = False``: observations are normalized with the stored statistics,
@@ -16,6 +18,7 @@ never updated; rewards are untouched.
 
 from __future__ import annotations
 
+import collections
 import io
 import pickle
 from dataclasses import dataclass
@@ -68,6 +71,9 @@ def _allowed_globals() -> dict[tuple[str, str], Any]:
         ("stable_baselines3.common.vec_env.vec_normalize", "VecNormalize"): VecNormalizeRecord,
         ("stable_baselines3.common.running_mean_std", "RunningMeanStd"): RunningMeanStdRecord,
         ("gymnasium.spaces.box", "Box"): SpaceRecord,
+        # Dict observations (read so that they are refused for what they are: see _normalizer_from_state)
+        ("gymnasium.spaces.dict", "Dict"): SpaceRecord,
+        ("collections", "OrderedDict"): collections.OrderedDict,
         ("numpy", "ndarray"): np.ndarray,
         ("numpy", "dtype"): np.dtype,
     }
