@@ -15,6 +15,7 @@ Agent specs (the ``--agent`` argument):
 from __future__ import annotations
 
 import contextlib
+import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from certify.agents.base import Agent, PolicyAgent, check_spaces
+from certify.agents.errors import one_line
 from certify.agents.rlzoo import ZooParams, env_folder_name, run_params
 from certify.agents.sb3 import AgentLoadError, load_safe, load_trusted, observation_transform, read_zip
 from certify.agents.vecnormalize import find_vecnormalize, read_vecnormalize, trusted_vecnormalize
@@ -76,8 +78,14 @@ def load_sb3_agent(spec: str, model: EnvModel, trust: bool = False, deterministi
     path = Path(spec)
     z = read_zip(path, weights=not trust)  # trusted: SB3 reads policy.pth itself (it may hold pickles)
     transform = observation_transform(z.certify, path)
+    loading_warnings: list[str] = []
     if trust:
-        algorithm, policy = load_trusted(path, algo, env_id=model.env_id, data=z.data)
+        # SB3 and torch warn on stderr while loading; kept as the agent's warnings (one line each), and
+        # dropped with a refusal, which is one line on its own
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            algorithm, policy = load_trusted(path, algo, env_id=model.env_id, data=z.data)
+        loading_warnings = list(dict.fromkeys(f"loading {path.name}: {one_line(str(w.message))}" for w in caught))
     else:
         algorithm, policy = load_safe(z)
         if algo is not None and algo.lower() != algorithm.name.lower():
@@ -93,16 +101,16 @@ def load_sb3_agent(spec: str, model: EnvModel, trust: bool = False, deterministi
         if normalizer.mean.shape != policy.observation_space.shape:
             raise AgentLoadError(f"{vec_path}: statistics of shape {normalizer.mean.shape} do not fit the agent's "
                                  f"observations of shape {policy.observation_space.shape}")
-    warnings: list[str] = []
+    notes: list[str] = loading_warnings
     params = run_params(path, model.env_id)
     evidence = _normalization_evidence(z.data, params, algorithm.name) if normalizer is None else None
     if evidence is not None:
         looked = [path.parent / "vecnormalize.pkl", path.parent / env_folder_name(model.env_id) / "vecnormalize.pkl"]
-        warnings.append(f"agent {path.name} looks trained on normalized observations ({evidence}), but no "
+        notes.append(f"agent {path.name} looks trained on normalized observations ({evidence}), but no "
                         f"vecnormalize.pkl was found ({', '.join(str(p) for p in looked)}): it is checked on "
                         f"raw observations")
     if normalizer is None and transform is None and _unbounded_observations(policy.observation_space, expected):
-        warnings.append(f"agent {path.name} has an unbounded observation space where {model.name}'s is bounded: "
+        notes.append(f"agent {path.name} has an unbounded observation space where {model.name}'s is bounded: "
                         f"it was probably trained under an observation wrapper (e.g. gymnasium's "
                         f"NormalizeObservation) whose statistics the zip does not hold; it is checked as the bare "
                         f"network on raw observations (save the statistics as SB3 VecNormalize instead)")
@@ -124,7 +132,7 @@ def load_sb3_agent(spec: str, model: EnvModel, trust: bool = False, deterministi
     if params is not None and params.env_id is not None:
         info["rl_zoo"] = {"folder": str(params.folder), "env_id": params.env_id, "algo": params.algo}
     return PolicyAgent(name=path.stem, spec=spec, kind="sb3", policy=policy, info=info,
-                       rng_context=None if deterministic else seeded_torch, warnings=tuple(warnings), files=files)
+                       rng_context=None if deterministic else seeded_torch, warnings=tuple(notes), files=files)
 
 
 def load_callable_agent(spec: str, model: EnvModel, trust: bool = False, deterministic: bool = True,
