@@ -249,6 +249,13 @@ def test_folder_named_zip_is_called_a_folder(assets, tmp_path, capsys):
     _one_line_exit_2(capsys, _check(assets, folder, tmp_path / "out"), "a folder, not an agent zip")
     with pytest.raises(AgentLoadError, match="a folder"):
         load_agent(str(folder), certify.make_model("parking"))
+    # the same for --certificate
+    cert_folder = tmp_path / "cert.pt"
+    cert_folder.mkdir()
+    argv = _check(assets, assets["ppo"], tmp_path / "out")
+    argv[argv.index("--certificate") + 1] = str(cert_folder)
+    _one_line_exit_2(capsys, argv, "a folder, not a certificate file")
+    assert not (tmp_path / "out").exists()
 
 
 # --- stock agents not covered elsewhere still load and predict exactly like SB3 ---------------------------------

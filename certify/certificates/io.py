@@ -76,6 +76,8 @@ def save_certificate(cert: Any, path: str | os.PathLike) -> Path:
 def read_header(path: str | os.PathLike) -> tuple[dict, dict]:
     """(header, state dict) of a certificate file; never runs code from the file."""
     path = Path(path)
+    if path.is_dir():
+        raise CertificateError(f"{path}: a folder, not a certificate file")
     if not path.is_file():
         raise CertificateError(f"{path}: no such certificate file")
     try:
