@@ -57,7 +57,8 @@ def test_quick_benchmark_writes_its_files_and_a_rerun_skips_the_shards(tmp_path,
     assert (check.parent / "trajectories.npz").is_file()
     # the repetitions differ in their seeds: other oracle plans, another certificate
     assert rows[("ppo_clip_x", "oracle", 0)]["seed_oracle"] != rows[("ppo_clip_x", "oracle", 1)]["seed_oracle"]
-    assert rows[("ppo_clip_x", "oracle", 0)]["test_violation_pct"] != rows[("ppo_clip_x", "oracle", 1)][
+    # (ppo_clip_x shows 0 % test violations against both certificates; the random agent's differ)
+    assert rows[("random", "oracle", 0)]["test_violation_pct"] != rows[("random", "oracle", 1)][
         "test_violation_pct"]
     per_env = doc["statistics"]["per_env"]["parking"]["oracle-default-mlp"]
     assert per_env["auroc"]["value"] == pytest.approx(1.0)  # random fails every test task, PPO none
