@@ -219,6 +219,12 @@ def feasible(steps: int, horizon: int, fraction: float, slack: float) -> bool:
     return (1.0 + slack) * fraction * steps / horizon < 1.0 - 2.0 * DELTA
 
 
+def infeasible_reason(elapsed: int, checked: int, horizon: int, fraction: float, slack: float) -> str:
+    """Why ``feasible`` refuses a plan of ``checked`` transitions from a state reached in ``elapsed`` steps."""
+    return (f"infeasible for the margin rule: (1 + slack) f (k + l) / N_i = (1 + {slack:g}) {fraction:.6g} "
+            f"({elapsed} + {checked}) / {horizon} >= 1 - 2 delta")
+
+
 def max_feasible_length(horizon: int, fraction: float, slack: float) -> int:
     """The largest l ``feasible`` admits for a task of horizon N_i (-1 if none)."""
     ok = [n for n in range(horizon + 1) if feasible(n, horizon, fraction, slack)]
@@ -337,8 +343,7 @@ def scripted_runs(scripted: dict[str, TrajectorySet], first_episode: int, fracti
             if not bool(ts.solved[k]):
                 reason = f"scripted:{name} did not solve it"
             elif not feasible(checked, family.horizon(i), fraction, slack):
-                reason = (f"infeasible for the margin rule: (1 + slack) f l / N_i = (1 + {slack:g}) {fraction:.6g} "
-                          f"{checked} / {family.horizon(i)} >= 1 - 2 delta")
+                reason = infeasible_reason(0, checked, family.horizon(i), fraction, slack)
             else:
                 reason = ""
             keep = traj if not reason else None
@@ -444,8 +449,7 @@ def plan_start(planners: _Planners, cs: CoverStart, task: ReachTask, seed: int, 
         return PlannedStart(cs, None, None, planners.names[-1], 0, 0, within + "; ".join(reasons),
                             time.perf_counter() - t0)
     name, traj, checked = best
-    reason = (f"infeasible for the margin rule: (1 + slack) f (k + l) / N_i = (1 + {slack:g}) {fraction:.6g} "
-              f"({cs.elapsed} + {checked}) / {task.horizon} >= 1 - 2 delta")
+    reason = infeasible_reason(cs.elapsed, checked, task.horizon, fraction, slack)
     return PlannedStart(cs, None, traj, name, traj.n_transitions, checked, reason, time.perf_counter() - t0)
 
 
