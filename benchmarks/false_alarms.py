@@ -13,7 +13,9 @@ oracle cover), each trained with ``--seeds`` seeds:
   as inputs (``TaskFamily.progress_coordinates``: Fetch's gripper position, not its
   velocity);
 - after: the default, ``OracleCertificateConfig()``: one member, as the mean of 3
-  members trained with derived seeds on the same data (``OracleCertificateConfig.members``).
+  members trained with derived seeds on the same data (``OracleCertificateConfig.members``),
+  on a cover of the env's nominal starts per task (``EnvSpec.cover_starts``: 8 on
+  Car-Parking, 4 elsewhere; before and one member: 4).
 
 (The first session's certificate, nominal oracle and lenient f = 0.25, and the cover
 alone were measured by this script's earlier version; their figures are in the README.)
@@ -110,7 +112,7 @@ def configs(seed: int, cover: dict | None = None) -> dict[str, OracleCertificate
     after = OracleCertificateConfig(seed=seed)
     if cover:
         after = dataclasses.replace(after, cover=dataclasses.replace(after.cover, **cover))
-    one = dataclasses.replace(after, members=1)
+    one = dataclasses.replace(after, members=1, episodes=4)  # the third session's 4 nominal starts per task
     before = dataclasses.replace(one, cover=dataclasses.replace(after.cover, scripted_runs=False),
                                  training={**after.training, "inputs": "all"})
     return {"before": before, "one member": one, "after": after}

@@ -201,7 +201,8 @@ class OracleCertificateConfig:
 
     Attributes:
         planner: oracle planner name (``planners.registry``) of the nominal trajectories when ``cover`` is None.
-        episodes: nominal starts per training task.
+        episodes: nominal starts per training task; default (None) the environment's (``EnvSpec.cover_starts``:
+            8 on Car-Parking, 4 elsewhere).
         seed: seeds the start states, the planners, the cover's draws and the certificate's training.
         network: "mlp" or "lstm".
         param: "structured", "togo" or "paper"; default (None) the environment's (``EnvSpec.certificate``:
@@ -217,7 +218,7 @@ class OracleCertificateConfig:
     """
 
     planner: str = "casadi"
-    episodes: int = 4
+    episodes: int | None = None
     seed: int = 0
     network: str = "mlp"
     members: int = 3
@@ -225,8 +226,9 @@ class OracleCertificateConfig:
     training: dict = field(default_factory=_default_training)
 
     def resolved(self, model: EnvModel) -> OracleCertificateConfig:
-        """This config with ``param`` filled in from the environment's spec where it is None."""
-        return self if self.param is not None else replace(self, param=default_param(model))
+        """This config with ``param`` and ``episodes`` filled in from the environment's spec where they are None."""
+        out = self if self.param is not None else replace(self, param=default_param(model))
+        return out if out.episodes is not None else replace(out, episodes=default_cover_starts(model))
     cover: CoverConfig | None = field(default_factory=_default_cover)
 
     def key(self, model: EnvModel) -> str:
@@ -367,6 +369,15 @@ def default_param(model: EnvModel) -> str:
 
     spec = spec_of(model)
     return spec.certificate if spec is not None else "structured"
+
+
+def default_cover_starts(model: EnvModel) -> int:
+    """Nominal starts per training task of ``model``'s default certificate (``EnvSpec.cover_starts``; 4 for a
+    model without a registered spec)."""
+    from certify.envs import spec_of
+
+    spec = spec_of(model)
+    return spec.cover_starts if spec is not None else 4
 
 
 def agent_certificate(trajectories: TrajectorySet, model: EnvModel, out_path: Path, network: str = "mlp",

@@ -129,3 +129,16 @@ def test_importing_certify_registers_every_spec_with_gymnasium():
         assert env_spec(name).id in gym.registry
     assert certify.make_model("reacher").env_id == env_spec("reacher").id
 
+
+
+def test_default_certificate_cover_starts_come_from_the_spec():
+    import certify
+    from certify.evaluation import OracleCertificateConfig
+
+    parking, fetch = certify.make_model("parking"), certify.make_model("fetch")
+    assert OracleCertificateConfig().resolved(parking).episodes == 8
+    assert OracleCertificateConfig().resolved(fetch).episodes == 4
+    assert OracleCertificateConfig(episodes=2).resolved(parking).episodes == 2
+    # the resolved default and the explicit value are the same certificate (one cache entry)
+    assert OracleCertificateConfig().resolved(parking).key(parking) == \
+        OracleCertificateConfig(episodes=8).resolved(parking).key(parking)

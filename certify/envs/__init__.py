@@ -23,7 +23,7 @@ register(EnvSpec(
     model="certify.envs.parking:make_model", entry_point="certify.envs.parking:ParkingEnv",
     adapter="planners.parking_adapter:ParkingAdapter",
     scripted={"path-follower": "certify.policies:path_follower"},
-    hold="certify.envs.parking:brake", certificate="togo",
+    hold="certify.envs.parking:brake", certificate="togo", cover_starts=8,
 ))
 register(EnvSpec(
     name="reacher", id="certify/Reacher-v0", label="Reacher tower destacking",

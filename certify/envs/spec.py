@@ -70,6 +70,10 @@ class EnvSpec:
         certificate: the parameterization of its default certificate (``certify.certificates.models``):
             "structured", or "togo" where a time-to-go over goal-centred coordinates was measured to generalize
             better (Car-Parking: ``docs/research.md`` section 6).
+        cover_starts: nominal starts per training task of its default certificate's oracle cover
+            (``certify.evaluation.OracleCertificateConfig.episodes``): 4, or 8 on Car-Parking, whose start
+            region is wide and where 4 left one certificate seed of three flagging 21 % of the solved
+            test runs (8: at most 4 %; ``docs/research.md`` section 7).
     """
 
     name: str
@@ -84,6 +88,7 @@ class EnvSpec:
     requires: tuple[str, ...] = ()
     extra: str = ""
     certificate: str = "structured"
+    cover_starts: int = 4
 
     def __post_init__(self) -> None:
         # a read-only copy: the spec is frozen, its table of baselines too
