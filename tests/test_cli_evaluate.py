@@ -54,7 +54,16 @@ def test_compare_draws_figure_2_with_rl_certificates(tmp_path, cert_path):
 
 
 def test_default_certificate_is_trained_once_and_cached(tmp_path, monkeypatch, capsys):
+    import dataclasses
+
+    import certify.evaluation as ev
+
     monkeypatch.setenv("CERTIFY_CACHE", str(tmp_path / "cache"))
+    # the default's own size (8 nominal starts, 3 members: about 5 min here) on a reduced one: 2 starts, 2
+    # members, the same code path (cover, refit, ensemble, cache)
+    real = ev.oracle_certificate
+    small = dataclasses.replace(ev.OracleCertificateConfig(), episodes=2, members=2)
+    monkeypatch.setattr(ev, "oracle_certificate", lambda model, config=None, **kw: real(model, config or small, **kw))
     args = ["check", "--agent", "scripted:path-follower", "--tasks", "0-5", "-o"]
     assert main(args + [str(tmp_path / "one")]) == 0
     assert "trained now" in capsys.readouterr().err
