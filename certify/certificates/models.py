@@ -349,14 +349,18 @@ class Certificate:
             raise CertificateError(f"the certificate ({self.kind}) expects states of dimension {self.state_dim}, "
                                    f"the trajectory set has dimension {ts.state_dim}")
 
+    @property
+    def members(self) -> int:
+        """Ensemble members (the MLP's outputs, ``networks.merge_mlps``); 1 for a single network or an LSTM."""
+        return int(getattr(self.network, "outputs", 1))
+
     def network_outputs(self, ts: TrajectorySet, feed: str | None = None) -> torch.Tensor:
         """Raw network outputs at every state of ``ts`` (float32, flat, aligned with ``ts.states``)."""
         self.check_input(ts)
         task_of_state = np.repeat(ts.task_index, ts.lengths)
         x = torch.from_numpy(self.features(ts.states, task_of_state, self.family))
         with torch.inference_mode():
-            members = getattr(self.network, "outputs", 1)
-            out = torch.empty(x.shape[0]) if members == 1 else torch.empty(x.shape[0], members)
+            out = torch.empty(x.shape[0]) if self.members == 1 else torch.empty(x.shape[0], self.members)
             if not getattr(self.network, "sequential", False):
                 for a in range(0, x.shape[0], CHUNK):
                     out[a:a + CHUNK] = self.network(x[a:a + CHUNK])
@@ -435,7 +439,7 @@ class Certificate:
             raise InvalidValueError(f"region verification covers MLP certificates only (a {self.kind} certificate's "
                                     "value depends on the states before it in its sequence)")
         return [*self.network.body, *self.parameterization.head(int(i), int(self.family.horizon(int(i))),
-                                                                 getattr(self.network, "outputs", 1))]
+                                                                 self.members)]
 
     # --- files ------------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:

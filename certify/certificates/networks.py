@@ -105,11 +105,11 @@ def merge_mlps(nets: Sequence[MLPNet]) -> MLPNet:
     if not nets or any(not isinstance(n, MLPNet) or n.outputs != 1 for n in nets):
         raise ValueError("merge_mlps takes one or more single-output MLPs")
     first = nets[0]
-    shapes = [[tuple(m.weight.shape) for m in n.body if isinstance(m, nn.Linear)] for n in nets]
+    linears = [[m for m in n.body if isinstance(m, nn.Linear)] for n in nets]
+    shapes = [[tuple(m.weight.shape) for m in layers] for layers in linears]
     if any(sh != shapes[0] for sh in shapes) or any(n.activation != first.activation for n in nets):
         raise ValueError("merge_mlps takes MLPs of one shape and activation")
     k = len(nets)
-    linears = [[m for m in n.body if isinstance(m, nn.Linear)] for n in nets]
     hidden = linears[0][0].out_features
     merged = MLPNet(linears[0][0].in_features, hidden * k, len(linears[0]) - 1, first.activation, outputs=k)
     with torch.no_grad():
