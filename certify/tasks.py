@@ -134,7 +134,9 @@ class TaskFamily:
         progress_coordinates: the state coordinates (after the relative map) a time-to-go depends on under the
             environment's dynamics model, the ones certificates read by default (``FeatureMap.inputs``); None:
             all. Fetch: the gripper position, since its model's successor position does not depend on the
-            velocity coordinates (p' = p + 0.05 clip(a)).
+            velocity coordinates (p' = p + 0.05 clip(a)). Reacher: the fingertip and the box count, not the
+            joint angles, whose relative map wraps q - q_goal into (-pi, pi]: that seam lies on the path of
+            every elbow flip, and V jumped there (``docs/research.md`` section 8).
     """
 
     name: str

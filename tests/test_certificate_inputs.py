@@ -109,3 +109,45 @@ def test_bad_inputs_are_refused(bad):
 def test_bad_training_inputs_are_refused(bad):
     with pytest.raises(InvalidValueError, match="inputs must be"):
         TrainingConfig.from_kwargs(inputs=bad)
+
+
+# --- Reacher: the fingertip and the box count, not the wrapped joint angles ---------------------------------
+@pytest.fixture(scope="module")
+def reacher_cert():
+    from certify.policies import scripted_policy
+
+    reacher = certify.make_model("reacher")
+    family = reacher.family()
+    ts = rollout(reacher, scripted_policy("joint-swing", reacher), family.train_indices, episodes=2, seed=0)
+    assert ts.solved.all()
+    cert, log = train_certificate(ts, family, model="mlp", param="structured", seed=0, **FAST)
+    assert log.violations == 0
+    return reacher, cert
+
+
+def test_reacher_certificates_read_the_fingertip_and_box_count(reacher_cert):
+    reacher, cert = reacher_cert
+    assert reacher.family().progress_coordinates == (0, 1, 4)
+    assert cert.features.inputs == (0, 1, 4) and cert.features.input_dim == 3
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-0.55, 0.55), st.floats(0.05, 0.6), st.integers(0, 9), st.integers(-2, 2))
+def test_reacher_values_agree_across_elbow_branches_and_turns(reacher_cert, x, y, task, turns):
+    """Both inverse-kinematics branches of one fingertip, and the joint angles plus whole turns, are one value:
+    no seam where the wrapped joint difference jumps from -pi to pi (the map reads no joint angle). V alone: the
+    reach-avoid lift reads the whole state, and one branch may touch a stack where the other does not."""
+    from certify.envs.reacher import inverse_kinematics
+
+    reacher, cert = reacher_cert
+    p = reacher.params
+    try:
+        up, down = (inverse_kinematics(p, np.array([x, y]), elbow=e) for e in (1, -1))
+    except ValueError:  # out of reach
+        return
+    n = float(min(task, p.n_boxes))
+    states = np.array([[x, y, *up, n], [x, y, *down, n], [x, y, up[0] + 2 * np.pi * turns, up[1] - 2 * np.pi, n]])
+    x = cert.features(states, np.full(3, task), cert.family)
+    np.testing.assert_array_equal(x[1:], x[[0, 0]])
+    v = cert.values_at(states, task, reach_avoid=False)
+    np.testing.assert_allclose(v[1:], v[[0, 0]], rtol=0, atol=1e-7)  # (float32 network, rows of one batch)

@@ -433,6 +433,9 @@ class ReacherModel(EnvModel):
             n_tasks=p.n_tasks,
             relative=self.relative,
             params=asdict(p),
+            # the fingertip and the box count, not the joint angles: the relative map wraps q - q_goal into
+            # (-pi, pi], and that seam lies on the path of every elbow flip (docs/research.md section 8)
+            progress_coordinates=(0, 1, 4),
         )
 
     def describe(self) -> dict:
