@@ -11,11 +11,13 @@ oracle cover), each trained with ``--seeds`` seeds:
 - one member: before, plus the scripted baselines' solving runs of the training tasks
   in the cover (``CoverConfig.scripted_runs``) and the family's progress coordinates
   as inputs (``TaskFamily.progress_coordinates``: Fetch's gripper position, not its
-  velocity);
+  velocity; Reacher's fingertip and box count, not the wrapped joint angles);
 - after: the default, ``OracleCertificateConfig()``: one member, as the mean of 3
   members trained with derived seeds on the same data (``OracleCertificateConfig.members``),
   on a cover of the env's nominal starts per task (``EnvSpec.cover_starts``: 8 on
-  Car-Parking, 4 elsewhere; before and one member: 4).
+  Car-Parking, 4 elsewhere; before and one member: 4) and the env's perturbed replays
+  (``EnvSpec.cover_perturbed``: 6 per start with noise 0.6 on Fetch, 2 with 0.3 elsewhere
+  and in before and one member).
 
 (The first session's certificate, nominal oracle and lenient f = 0.25, and the cover
 alone were measured by this script's earlier version; their figures are in the README.)
@@ -112,8 +114,10 @@ def configs(seed: int, cover: dict | None = None) -> dict[str, OracleCertificate
     after = OracleCertificateConfig(seed=seed)
     if cover:
         after = dataclasses.replace(after, cover=dataclasses.replace(after.cover, **cover))
-    one = dataclasses.replace(after, members=1, episodes=4)  # the third session's 4 nominal starts per task
-    before = dataclasses.replace(one, cover=dataclasses.replace(after.cover, scripted_runs=False),
+    # the third session's 4 nominal starts per task and perturbed replays (2 per start, noise 0.3)
+    third = dataclasses.replace(after.cover, perturbed=2, action_noise=0.3)
+    one = dataclasses.replace(after, members=1, episodes=4, cover=third)
+    before = dataclasses.replace(one, cover=dataclasses.replace(third, scripted_runs=False),
                                  training={**after.training, "inputs": "all"})
     return {"before": before, "one member": one, "after": after}
 

@@ -158,8 +158,10 @@ class CoverConfig:
             joint-space search is where that problem lives, fast and close to minimum time along a simplified
             path; CasADi's plans there use 77-92 % of the horizon, OMPL's kinodynamic RRT plans 78 of 80 steps
             on Car-Parking task 0, far from any time-to-go).
-        perturbed: starts along noisy replays of the nominal plan.
-        action_noise: the replay's noise, standard deviation as a fraction of the action box's half-width.
+        perturbed: starts along noisy replays of the nominal plan; None: the environment's
+            (``EnvSpec.cover_perturbed``: 2, or 6 on Fetch).
+        action_noise: the replay's noise, standard deviation as a fraction of the action box's half-width;
+            None: the environment's (0.3, or 0.6 on Fetch).
         scripted: starts along each scripted baseline's rollout.
         random: starts after a few random actions from a state of the nominal plan.
         random_steps: at most this many random actions.
@@ -176,8 +178,8 @@ class CoverConfig:
     """
 
     planners: tuple[str, ...] = ("ompl-joint", "casadi", "ompl")
-    perturbed: int = 2
-    action_noise: float = 0.3
+    perturbed: int | None = None
+    action_noise: float | None = None
     scripted: int = 1
     random: int = 2
     random_steps: int = 5
@@ -192,13 +194,25 @@ class CoverConfig:
     def __post_init__(self) -> None:
         if not self.planners:
             raise ValueError("a cover needs at least one planner")
-        if min(self.perturbed, self.scripted, self.random, self.relative, self.shorten, self.refit) < 0:
+        if min(self.perturbed or 0, self.scripted, self.random, self.relative, self.shorten, self.refit) < 0:
             raise ValueError("cover counts must be non-negative")
         if not 0.0 < self.shorten_ratio < 1.0:
             raise ValueError(f"shorten_ratio must lie in (0, 1), got {self.shorten_ratio}")
-        if self.random_steps < 1 or self.action_noise < 0 or self.relative_margin < 0:
+        if self.random_steps < 1 or (self.action_noise or 0.0) < 0 or self.relative_margin < 0:
             raise ValueError("random_steps must be >= 1, action_noise and relative_margin >= 0")
         object.__setattr__(self, "planners", tuple(self.planners))
+
+    def resolved(self, model: EnvModel) -> CoverConfig:
+        """This config with ``perturbed`` and ``action_noise`` filled in from ``model``'s spec where they are None
+        ((2, 0.3) for a model without a registered spec)."""
+        if self.perturbed is not None and self.action_noise is not None:
+            return self
+        from certify.envs import spec_of
+
+        spec = spec_of(model)
+        count, noise = spec.cover_perturbed if spec is not None else (2, 0.3)
+        return dataclasses.replace(self, perturbed=count if self.perturbed is None else self.perturbed,
+                                   action_noise=noise if self.action_noise is None else self.action_noise)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -459,6 +473,7 @@ def cover_starts(model: EnvModel, config: CoverConfig, nominal: Sequence[tuple[i
 
     ``scripted``: the scripted baselines' rollouts from the nominal starts (``_scripted_states``), if made already.
     """
+    config = config.resolved(model)
     family = model.family()
     tasks = sorted({i for i, _, _, _ in nominal})
     if not config.scripted:
@@ -522,7 +537,7 @@ def oracle_cover(model: EnvModel, config: CoverConfig | None = None, episodes: i
     from planners.registry import episode_seed
 
     t0 = time.perf_counter()
-    config = config or CoverConfig()
+    config = (config or CoverConfig()).resolved(model)
     fraction = sound_fraction() if fraction is None else float(fraction)
     family = model.family()
     planners = _Planners(model, config)

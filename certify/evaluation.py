@@ -214,7 +214,8 @@ class OracleCertificateConfig:
             so the mean keeps them; it averages the seed-dependent bumps off the data down). An LSTM has one.
         cover: the oracle cover to train on (``certify.cover``: plans from the task starts and from states
             off the nominal paths, plans infeasible for the margin rule dropped); None trains on
-            ``plan_oracle``'s nominal trajectories alone (the certificate before the cover).
+            ``plan_oracle``'s nominal trajectories alone (the certificate before the cover). Its fields left
+            None take the environment's values (``CoverConfig.resolved``: Fetch's wider perturbed replays).
     """
 
     planner: str = "casadi"
@@ -224,12 +225,14 @@ class OracleCertificateConfig:
     members: int = 3
     param: str | None = None
     training: dict = field(default_factory=_default_training)
+    cover: CoverConfig | None = field(default_factory=_default_cover)
 
     def resolved(self, model: EnvModel) -> OracleCertificateConfig:
         """This config with ``param`` and ``episodes`` filled in from the environment's spec where they are None."""
         out = self if self.param is not None else replace(self, param=default_param(model))
-        return out if out.episodes is not None else replace(out, episodes=default_cover_starts(model))
-    cover: CoverConfig | None = field(default_factory=_default_cover)
+        out = out if out.episodes is not None else replace(out, episodes=default_cover_starts(model))
+        # the cover's env defaults filled in too: the cache keys hash the numbers, not None
+        return out if out.cover is None else replace(out, cover=out.cover.resolved(model))
 
     def key(self, model: EnvModel) -> str:
         from certify import __version__

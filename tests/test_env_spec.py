@@ -3,6 +3,7 @@ missing extra is one line naming what to install."""
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from pathlib import Path
@@ -142,3 +143,37 @@ def test_default_certificate_cover_starts_come_from_the_spec():
     # the resolved default and the explicit value are the same certificate (one cache entry)
     assert OracleCertificateConfig().resolved(parking).key(parking) == \
         OracleCertificateConfig(episodes=8).resolved(parking).key(parking)
+
+
+def test_cover_perturbed_replays_come_from_the_spec():
+    from certify.cover import CoverConfig, cover_starts
+    from certify.evaluation import OracleCertificateConfig
+
+    parking, fetch = certify.make_model("parking"), certify.make_model("fetch")
+    assert (CoverConfig().resolved(fetch).perturbed, CoverConfig().resolved(fetch).action_noise) == (6, 0.6)
+    assert (CoverConfig().resolved(parking).perturbed, CoverConfig().resolved(parking).action_noise) == (2, 0.3)
+    own = CoverConfig(perturbed=1, action_noise=0.1)
+    assert own.resolved(fetch) == own  # a value given is kept
+    assert CoverConfig(perturbed=0).resolved(fetch).action_noise == 0.6
+    assert OracleCertificateConfig().resolved(fetch).cover.perturbed == 6
+    assert OracleCertificateConfig(cover=None).resolved(fetch).cover is None
+    # the cache key hashes the numbers: the default and the explicit env values are one certificate
+    assert OracleCertificateConfig().resolved(parking).key(parking) == OracleCertificateConfig(
+        cover=CoverConfig(perturbed=2, action_noise=0.3)).resolved(parking).key(parking)
+    assert OracleCertificateConfig().resolved(fetch).key(fetch) != OracleCertificateConfig(
+        cover=CoverConfig(perturbed=2, action_noise=0.3)).resolved(fetch).key(fetch)
+    # and the cover's starts read the resolved count: a Fetch nominal plan gets 6 perturbed starts, not None
+    goal = np.asarray(fetch.family().task(0).goal.center[:3])
+
+    def reach(obs):  # the greedy reach on the kinematic model's state (no MuJoCo)
+        a = np.zeros((len(obs), 4))
+        a[:, :3] = np.clip((goal - np.asarray(obs, float)[:, :3]) / 0.05, -1.0, 1.0)
+        return a
+
+    plan = rollout(fetch, reach, [0], episodes=1, seed=0)
+    assert plan.solved.all()
+    nominal = [(0, 0, plan.states[0], plan[0])]
+    few = CoverConfig(scripted=0, random=0, relative=0)
+    counts = [sum(s.source == "perturbed" for s in cover_starts(fetch, c, nominal, 1, 0))
+              for c in (few, dataclasses.replace(few, perturbed=2))]
+    assert counts[1] <= 2 < counts[0] <= 6

@@ -36,7 +36,7 @@ register(EnvSpec(
     model="certify.envs.fetch:make_model", entry_point="certify.envs.fetch:FetchReachEnv",
     adapter="planners.arm:FetchAdapter", tracker="planners.arm:gripper_tracker",
     scripted={"greedy": "certify.envs.fetch:greedy_reach"},
-    requires=("gymnasium_robotics",), extra="robotics",
+    requires=("gymnasium_robotics",), extra="robotics", cover_perturbed=(6, 0.6),
 ))
 
 

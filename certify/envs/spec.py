@@ -74,6 +74,11 @@ class EnvSpec:
             (``certify.evaluation.OracleCertificateConfig.episodes``): 4, or 8 on Car-Parking, whose start
             region is wide and where 4 left one certificate seed of three flagging 21 % of the solved
             test runs (8: at most 4 %; ``docs/research.md`` section 7).
+        cover_perturbed: (starts per nominal start, action noise) of the cover's perturbed replays
+            (``certify.cover.CoverConfig.perturbed`` and ``action_noise`` where they are None): (2, 0.3), or
+            (6, 0.6) on Fetch, whose start is one point, so that the replays are the cover's only spread off the
+            straight nominal paths (5 certificate seeds: 12 % of the solved test runs flagged with (2, 0.3),
+            0.8 % with (6, 0.6); ``docs/research.md`` section 8).
     """
 
     name: str
@@ -89,6 +94,7 @@ class EnvSpec:
     extra: str = ""
     certificate: str = "structured"
     cover_starts: int = 4
+    cover_perturbed: tuple[int, float] = (2, 0.3)
 
     def __post_init__(self) -> None:
         # a read-only copy: the spec is frozen, its table of baselines too
