@@ -228,7 +228,8 @@ class OracleCertificateConfig:
     cover: CoverConfig | None = field(default_factory=_default_cover)
 
     def resolved(self, model: EnvModel) -> OracleCertificateConfig:
-        """This config with ``param`` and ``episodes`` filled in from the environment's spec where they are None."""
+        """This config with ``param``, ``episodes`` and the cover's fields left None filled in from the
+        environment's spec."""
         out = self if self.param is not None else replace(self, param=default_param(model))
         out = out if out.episodes is not None else replace(out, episodes=default_cover_starts(model))
         # the cover's env defaults filled in too: the cache keys hash the numbers, not None

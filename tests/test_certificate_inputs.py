@@ -147,7 +147,7 @@ def test_reacher_values_agree_across_elbow_branches_and_turns(reacher_cert, x, y
         return
     n = float(min(task, p.n_boxes))
     states = np.array([[x, y, *up, n], [x, y, *down, n], [x, y, up[0] + 2 * np.pi * turns, up[1] - 2 * np.pi, n]])
-    x = cert.features(states, np.full(3, task), cert.family)
-    np.testing.assert_array_equal(x[1:], x[[0, 0]])
+    inputs = cert.features(states, np.full(3, task), cert.family)
+    np.testing.assert_array_equal(inputs[1:], inputs[[0, 0]])
     v = cert.values_at(states, task, reach_avoid=False)
     np.testing.assert_allclose(v[1:], v[[0, 0]], rtol=0, atol=1e-7)  # (float32 network, rows of one batch)
