@@ -29,7 +29,8 @@ Certificates (per env and certificate seed, ``--seeds``): the default certificat
 ``certify.evaluation.oracle_certificate`` with ``OracleCertificateConfig(seed=s,
 network=...)`` (structured MLP; ``--networks mlp,lstm`` adds the LSTM), checked with
 the reach-avoid verdict (``verifiers.empirical.check``): "after". For contrast, main's
-old semantics: the lenient rule f = 0.25 (``training={"fraction": 0.25}``) checked as
+old semantics: the lenient rule f = 0.25 without the deadline (``training={"fraction": 0.25,
+"deadline": False}``) checked as
 plain Definition 3.2 (``plain=True``): "before".
 
 Figures per env, certificate seed and semantics, and the goals they are held to:
@@ -482,7 +483,8 @@ def make_certificate(model: EnvModel, network: str, seed: int, semantics: str) -
     from certify.evaluation import OracleCertificateConfig, oracle_certificate
 
     fraction = 1.0 if semantics == "after" else 0.25
-    training = {} if semantics == "after" else {"fraction": fraction}
+    # without the deadline: the default rule's deadline would make f = 0.25 sound, not main's old semantics
+    training = {} if semantics == "after" else {"fraction": fraction, "deadline": False}
     bundle = oracle_certificate(model, OracleCertificateConfig(seed=seed, network=network, training=training))
     rule = getattr(bundle.certificate, "margins", None)
     if rule is not None:

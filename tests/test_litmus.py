@@ -75,8 +75,9 @@ def test_a_tiny_run_of_one_env(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_adversary_finds_nothing_against_the_sound_rule_and_creeps_past_the_lenient_one(parking, follower_set):
-    """The slow search on Car-Parking task 5 against certificates trained on path-follower runs: the sound rule
-    (f = 1) admits no failing full-horizon episode with zero violations; f = 0.25 does (re-checked by replay)."""
+    """The slow search on Car-Parking task 5 against certificates trained on path-follower runs: the default rule
+    (the deadline, f = 0.05) admits no failing full-horizon episode with zero violations; f = 0.25 without the
+    deadline does (re-checked by replay)."""
     from benchmarks.adversary import search
     from certify.certificates import train_certificate
     from verifiers.empirical import check
@@ -84,7 +85,7 @@ def test_adversary_finds_nothing_against_the_sound_rule_and_creeps_past_the_leni
     family = parking.family()
     train = follower_set.select(follower_set.task_index < 5)
     sound, _ = train_certificate(train, family, model="mlp", seed=0)
-    lenient, _ = train_certificate(train, family, model="mlp", seed=0, fraction=0.25)
+    lenient, _ = train_certificate(train, family, model="mlp", seed=0, fraction=0.25, deadline=False)
     assert search(sound, parking, 5, 4, "slow", seed=5).finds == 0
     found = search(lenient, parking, 5, 4, "slow", seed=5)
     assert found.finds >= 1
