@@ -207,10 +207,9 @@ class CoverConfig:
         ((2, 0.3) for a model without a registered spec)."""
         if self.perturbed is not None and self.action_noise is not None:
             return self
-        from certify.envs import spec_of
+        from certify.envs import spec_value
 
-        spec = spec_of(model)
-        count, noise = spec.cover_perturbed if spec is not None else (2, 0.3)
+        count, noise = spec_value(model, "cover_perturbed")
         return dataclasses.replace(self, perturbed=count if self.perturbed is None else self.perturbed,
                                    action_noise=noise if self.action_noise is None else self.action_noise)
 

@@ -369,19 +369,17 @@ def resolve_certificates(model: EnvModel, paths: Sequence[str | os.PathLike] = (
 def default_param(model: EnvModel) -> str:
     """The parameterization of ``model``'s default certificates (``EnvSpec.certificate``; "structured" for a model
     without a registered spec)."""
-    from certify.envs import spec_of
+    from certify.envs import spec_value
 
-    spec = spec_of(model)
-    return spec.certificate if spec is not None else "structured"
+    return spec_value(model, "certificate")
 
 
 def default_cover_starts(model: EnvModel) -> int:
     """Nominal starts per training task of ``model``'s default certificate (``EnvSpec.cover_starts``; 4 for a
     model without a registered spec)."""
-    from certify.envs import spec_of
+    from certify.envs import spec_value
 
-    spec = spec_of(model)
-    return spec.cover_starts if spec is not None else 4
+    return spec_value(model, "cover_starts")
 
 
 def agent_certificate(trajectories: TrajectorySet, model: EnvModel, out_path: Path, network: str = "mlp",

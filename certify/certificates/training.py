@@ -373,9 +373,8 @@ def ensemble(first: Certificate, ts: TrajectorySet, family: TaskFamily, members:
             raise CertificateError("ensemble members were fitted with different input maps")
         certs.append(cert)
         logs.append(log)
-    merged = Certificate(merge_mlps([c.network for c in certs]), first.model, first.param, first.features,
-                         first.margins, family, feed=first.feed, env=first.env,
-                         family_params=dict(first.family_params))
+    merged = replace(first, network=merge_mlps([c.network for c in certs]), family=family,
+                     family_params=dict(first.family_params))
     merged.network.eval()
     training = dict(first.training or {})
     training["members"] = {"count": members, "seeds": [member_seed(seed, k) for k in range(members)],

@@ -13,10 +13,10 @@ from __future__ import annotations
 from typing import Any
 
 from certify.envs.base import EnvModel
-from certify.envs.spec import EnvSpec, MissingExtraError, env_spec, register, registry, spec_of
+from certify.envs.spec import EnvSpec, MissingExtraError, env_spec, register, registry, spec_of, spec_value
 
 __all__ = ["EnvModel", "EnvSpec", "MissingExtraError", "env_names", "env_spec", "make_model", "register",
-           "register_envs", "registry", "spec_of"]
+           "register_envs", "registry", "spec_of", "spec_value"]
 
 register(EnvSpec(
     name="parking", id="certify/Parking-v0", label="Car-Parking",

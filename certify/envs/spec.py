@@ -156,3 +156,10 @@ def env_spec(name: str) -> EnvSpec:
 def spec_of(model: EnvModel) -> EnvSpec | None:
     """The spec of ``model`` (by its ``name``), or None for a model nobody registered."""
     return registry.get(model.name)
+
+
+def spec_value(model: EnvModel, name: str) -> Any:
+    """Field ``name`` of ``model``'s spec (e.g. "cover_starts"); ``EnvSpec``'s default for a model nobody
+    registered, so the fallback is written once, in the dataclass."""
+    spec = spec_of(model)
+    return getattr(spec, name) if spec is not None else EnvSpec.__dataclass_fields__[name].default
