@@ -480,15 +480,17 @@ def figures(run: CertificateRun, family: TaskFamily, rows: list[AgentVerdict], t
 
 def make_certificate(model: EnvModel, network: str, seed: int, semantics: str) -> CertificateRun:
     """The default certificate of ``seed`` ("after") or its lenient twin ("before"), cached."""
+    from certify.conditions import DEFAULT_MARGIN, margin_rule
     from certify.evaluation import OracleCertificateConfig, oracle_certificate
 
-    fraction = 1.0 if semantics == "after" else 0.25
-    # without the deadline: the default rule's deadline would make f = 0.25 sound, not main's old semantics
-    training = {} if semantics == "after" else {"fraction": fraction, "deadline": False}
-    bundle = oracle_certificate(model, OracleCertificateConfig(seed=seed, network=network, training=training))
-    rule = getattr(bundle.certificate, "margins", None)
-    if rule is not None:
-        fraction = float(rule.fraction)
+    # "after": the default config itself, so it is the cache entry `certify check --agent` uses too;
+    # "before": the "lenient" preset, f = 0.25 without the deadline (main's old semantics)
+    rule = margin_rule(DEFAULT_MARGIN if semantics == "after" else "lenient")
+    config = OracleCertificateConfig(seed=seed, network=network)
+    if semantics != "after":
+        config = replace(config, training={"fraction": rule.fraction, "deadline": rule.deadline})
+    bundle = oracle_certificate(model, config)
+    fraction = float(getattr(bundle.certificate, "margins", rule).fraction)
     return CertificateRun(label=f"{network} seed {seed}", semantics=semantics, network=network, seed=seed,
                           fraction=fraction, plain=semantics == "before", path=str(bundle.path),
                           cert=bundle.certificate, train=bundle.trajectories)
